@@ -1,0 +1,1 @@
+"""The experiment server (FastAPI + viser) and the `hai` command line."""

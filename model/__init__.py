@@ -1,0 +1,32 @@
+"""The paper's computational model: pure numpy, no I/O, imports nothing of the project.
+
+Sakamoto & Takeuchi, "Model of Spatial Human-Agent Interaction with Consideration for
+Others". See docs/MODEL.md for every equation and constant.
+"""
+
+from model.params import (
+    DT,
+    Behaviour,
+    EstimatorConfig,
+    FieldConfig,
+    ModelRobotConfig,
+    ParticipantConfig,
+    PopulationConfig,
+    RandomWalkerConfig,
+    State,
+)
+from model.geometry import Pose, relative
+
+__all__ = [
+    "DT",
+    "Behaviour",
+    "EstimatorConfig",
+    "FieldConfig",
+    "ModelRobotConfig",
+    "ParticipantConfig",
+    "PopulationConfig",
+    "RandomWalkerConfig",
+    "State",
+    "Pose",
+    "relative",
+]

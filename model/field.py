@@ -1,0 +1,49 @@
+"""Who may stand where: walls, poles and the robot block bodies (SPEC §4)."""
+
+from __future__ import annotations
+
+import math
+
+from model.geometry import Pose
+from model.params import FieldConfig
+
+XY = tuple[float, float]
+
+
+def clamp_to_walls(p: XY, field: FieldConfig) -> XY:
+    hx = field.width / 2 - field.wall_margin
+    hy = field.height / 2 - field.wall_margin
+    return min(max(p[0], -hx), hx), min(max(p[1], -hy), hy)
+
+
+def _push_out(p: XY, centre: XY, radius: float, before: XY) -> XY:
+    dx, dy = p[0] - centre[0], p[1] - centre[1]
+    d = math.hypot(dx, dy)
+    if d >= radius:
+        return p
+    if d < 1e-12:
+        return before
+    return centre[0] + dx * radius / d, centre[1] + dy * radius / d
+
+
+def block(before: XY, after: XY, field: FieldConfig, robot: XY | None = None, robot_radius: float | None = None) -> XY:
+    """Where a body that wanted to step `before -> after` ends up: it slides along obstacles."""
+    p = clamp_to_walls(after, field)
+    for pole in field.poles.values():
+        p = _push_out(p, pole, field.stop_pole, before)
+    if robot is not None:
+        r = field.stop_robot if robot_radius is None else robot_radius
+        p = _push_out(p, robot, r, before)
+    return clamp_to_walls(p, field)
+
+
+def move_avatar(pose: Pose, forward: float, turn: float, field: FieldConfig, robot: XY | None) -> Pose:
+    """The participant's keyboard motion: `forward` metres along the body yaw after `turn` rad."""
+    yaw = math.atan2(math.sin(pose.yaw + turn), math.cos(pose.yaw + turn))
+    want = (pose.x + forward * math.cos(yaw), pose.y + forward * math.sin(yaw))
+    x, y = block((pose.x, pose.y), want, field, robot)
+    return Pose(x, y, yaw)
+
+
+def in_field(p: XY, field: FieldConfig) -> bool:
+    return abs(p[0]) <= field.width / 2 and abs(p[1]) <= field.height / 2

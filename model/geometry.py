@@ -1,0 +1,50 @@
+"""Poses and the relative environment x_ij = (r, theta_ij, theta_ji) of SPEC §2."""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+
+class Pose(NamedTuple):
+    """Position (m) and body yaw (rad, counter-clockwise from +x)."""
+
+    x: float
+    y: float
+    yaw: float
+
+
+def wrap(angle: float) -> float:
+    """Angle wrapped to [-pi, pi)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def wrap_array(angle: np.ndarray) -> np.ndarray:
+    return np.mod(angle + np.pi, 2.0 * np.pi) - np.pi
+
+
+class Relative(NamedTuple):
+    """x_ij seen from agent i: distance, |angle of j off i's front|, |angle of i off j's front|."""
+
+    r: float
+    theta_ij: float
+    theta_ji: float
+
+
+def relative(i: Pose, j: Pose) -> Relative:
+    dx, dy = j.x - i.x, j.y - i.y
+    r = math.hypot(dx, dy)
+    bearing = math.atan2(dy, dx)
+    return Relative(
+        r,
+        abs(wrap(bearing - i.yaw)),
+        abs(wrap(bearing + math.pi - j.yaw)),
+    )
+
+
+def facing(frm: tuple[float, float], to: tuple[float, float]) -> float:
+    """Yaw that points from `frm` to `to` (0 if they coincide)."""
+    dx, dy = to[0] - frm[0], to[1] - frm[1]
+    return math.atan2(dy, dx) if (dx or dy) else 0.0

@@ -1,0 +1,176 @@
+"""Parameters and configurations of the model, validated at the boundary.
+
+Every field that would silently break the model (a state outside [-1, 1], NaN, a
+negative speed, a grid resolution <= 0) is refused by pydantic with the field's name.
+"""
+
+from __future__ import annotations
+
+import math
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+DT = 0.05
+"""One tick of the model and the logger: 50 ms (20 Hz), as in the paper."""
+
+
+class _Frozen(BaseModel):
+    # allow_inf_nan=False turns NaN/inf into a validation error naming the field.
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+
+class State(_Frozen):
+    """Internal state s = (c, a): control and acceptance, each in [-1, 1]."""
+
+    c: float = Field(ge=-1.0, le=1.0, description="control: preference for involving oneself with the other")
+    a: float = Field(ge=-1.0, le=1.0, description="acceptance: preference for being involved by the other")
+
+
+class Behaviour(_Frozen):
+    """Behavioural characteristics phi of an agent (SPEC §3.2)."""
+
+    max_speed: float = Field(0.8, gt=0, description="m/s")
+    turn_rate: float = Field(math.pi / 2, gt=0, description="rad/s")
+    personal_distance: float = Field(1.0, gt=0, description="r0 (m): kappa = 1 inside it")
+    range: float = Field(2.0, gt=0, description="lambda (m): decay length of kappa beyond r0")
+    min_distance: float = Field(0.6, ge=0, description="m: never closer to the other than this")
+    speed_gain: float = Field(10.0, gt=0, description="k_v in v = v_max tanh(k_v |grad S|)")
+    turn_gain: float = Field(20.0, gt=0, description="k_w in w = w_max tanh(k_w dS/dyaw)")
+
+    @model_validator(mode="after")
+    def _min_inside_personal(self) -> "Behaviour":
+        if self.min_distance > self.personal_distance:
+            raise ValueError("min_distance must not exceed personal_distance")
+        return self
+
+
+class EstimatorConfig(_Frozen):
+    """Grid search of the estimator h (SPEC §3.3)."""
+
+    resolution: float = Field(0.05, gt=0, le=1.0, description="grid step over [-1, 1]^2")
+
+    @property
+    def n_per_axis(self) -> int:
+        return int(round(2.0 / self.resolution)) + 1
+
+
+class ModelRobotConfig(_Frozen):
+    """The model robot of SPEC §3.5."""
+
+    psi: float = Field(description="consideration: > 0 adapts to the other, < 0 rejects")
+    initial: State = State(c=0.5, a=0.5)
+    behaviour: Behaviour = Behaviour()
+    observed: Behaviour = Field(
+        default_factory=lambda: Behaviour(max_speed=1.2, turn_rate=math.pi / 2),
+        description="phi_2 the robot assumes for the participant when it estimates",
+    )
+    estimator: EstimatorConfig = EstimatorConfig()
+    reset_each_task: bool = Field(True, description="state back to `initial` at each task start")
+
+    @field_validator("psi")
+    @classmethod
+    def _psi_range(cls, v: float) -> float:
+        # |psi| >= 1 overshoots the other's state in one tick: never what an experimenter means.
+        if not -1.0 < v < 1.0:
+            raise ValueError("psi must lie in (-1, 1)")
+        return v
+
+
+class RandomWalkerConfig(_Frozen):
+    """The random walker (RW) control condition."""
+
+    speed: float = Field(0.8, ge=0, description="m/s, the model robot's speed")
+    heading_sigma: float = Field(1.0, ge=0, description="rad/sqrt(s): diffusion of the heading")
+    wall_margin: float = Field(1.0, ge=0, description="m: turns back from walls within this")
+
+
+class ParticipantConfig(_Frozen):
+    """A simulated participant: the model plus a goal term (SPEC §3.5)."""
+
+    psi: float = Field(-0.01, gt=-1.0, lt=1.0)
+    initial: State = State(c=-0.3, a=-0.3)
+    approach_state: State = State(c=0.5, a=0.5)
+    behaviour: Behaviour = Field(default_factory=lambda: Behaviour(max_speed=1.2))
+    observed: Behaviour = Field(default_factory=Behaviour, description="phi it assumes for the robot")
+    estimator: EstimatorConfig = EstimatorConfig()
+    goal_weight_pole: float = Field(0.4, ge=0)
+    goal_weight_object: float = Field(1.0, ge=0)
+    noise_pos: float = Field(0.0, ge=0, description="m per tick, sd of position noise")
+    noise_yaw: float = Field(0.0, ge=0, description="rad per tick, sd of yaw noise")
+
+
+class Spread(_Frozen):
+    """A normal distribution, clipped to [low, high] when drawn."""
+
+    mean: float
+    sd: float = Field(0.0, ge=0)
+    low: float = -math.inf
+    high: float = math.inf
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=True)
+
+    @model_validator(mode="after")
+    def _finite_centre(self) -> "Spread":
+        if not math.isfinite(self.mean) or not math.isfinite(self.sd):
+            raise ValueError("mean and sd must be finite")
+        if self.low > self.high:
+            raise ValueError("low must not exceed high")
+        return self
+
+
+class PopulationConfig(_Frozen):
+    """Distributions from which simulated participants are drawn, one per trial."""
+
+    psi: Spread = Spread(mean=-0.01, sd=0.003, low=-0.05, high=0.0)
+    c0: Spread = Spread(mean=-0.3, sd=0.1, low=-1.0, high=1.0)
+    a0: Spread = Spread(mean=-0.3, sd=0.1, low=-1.0, high=1.0)
+    goal_weight_pole: Spread = Spread(mean=0.4, sd=0.05, low=0.3, high=0.5)
+    goal_weight_object: Spread = Spread(mean=1.0, sd=0.0, low=0.5, high=2.0)
+    speed: Spread = Spread(mean=1.2, sd=0.1, low=0.8, high=1.6)
+    noise_pos: Spread = Spread(mean=0.002, sd=0.0, low=0.0, high=0.05)
+    noise_yaw: Spread = Spread(mean=0.01, sd=0.0, low=0.0, high=0.5)
+
+
+Point = tuple[float, float]
+
+
+class FieldConfig(_Frozen):
+    """The field and protocol geometry of SPEC §4."""
+
+    width: float = Field(16.0, gt=0)
+    height: float = Field(12.0, gt=0)
+    poles: dict[int, Point] = Field(
+        default_factory=lambda: {
+            0: (-7.0, -3.5), 1: (-7.0, 0.0), 2: (-7.0, 3.5),
+            3: (7.0, -3.5), 4: (7.0, 0.0), 5: (7.0, 3.5),
+        }
+    )
+    home: Point = (0.0, 0.0)
+    start: tuple[float, float, float] = Field((-6.4, 0.0, 0.0), description="x, y, yaw beside pole 1 facing +x")
+    reach_pole: float = Field(0.6, gt=0)
+    reach_object: float = Field(1.0, gt=0)
+    stop_robot: float = Field(0.5, ge=0, description="the participant is stopped this far from the robot")
+    stop_pole: float = Field(0.3, ge=0, description="and this far from a pole")
+    wall_margin: float = Field(0.25, ge=0, description="body radius kept from the walls")
+    object_offset: float = Field(0.35, ge=0, description="object held this far in front of the robot")
+    walk_speed: float = Field(1.2, gt=0, description="participant forward speed, m/s")
+    back_speed: float = Field(0.6, gt=0, description="participant backward speed, m/s")
+    turn_speed: float = Field(math.pi / 2, gt=0, description="participant turning, rad/s")
+
+    @model_validator(mode="after")
+    def _inside(self) -> "FieldConfig":
+        hx, hy = self.width / 2, self.height / 2
+        for name, (x, y) in [("home", self.home), ("start", self.start[:2])] + [
+            (f"pole {k}", p) for k, p in self.poles.items()
+        ]:
+            if not (-hx < x < hx and -hy < y < hy):
+                raise ValueError(f"{name} at ({x}, {y}) lies outside the field")
+        left = [k for k, (x, _) in self.poles.items() if x < 0]
+        right = [k for k, (x, _) in self.poles.items() if x > 0]
+        if not left or not right:
+            raise ValueError("poles are needed on both sides of the field (x < 0 and x > 0)")
+        return self
+
+    def side(self, k: int) -> int:
+        """-1 for a pole on the left (x < 0), +1 on the right."""
+        return -1 if self.poles[k][0] < 0 else 1

@@ -1,0 +1,61 @@
+"""The protocol's target rules (paper §3.2, SPEC §4): pure logic, one implementation.
+
+A trial has 10 tasks: 8 pole targets and 2 object targets in random order, the object
+never twice in a row; each pole is drawn from the poles on the side opposite the
+previous pole (the first one opposite the start side). Labels are the export's:
+`pole:K` and `object`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from model.params import FieldConfig
+
+OBJECT = "object"
+
+
+def pole_label(k: int) -> str:
+    return f"pole:{k}"
+
+
+def pole_index(label: str) -> int | None:
+    return int(label.split(":", 1)[1]) if label.startswith("pole:") else None
+
+
+def _start_side(field: FieldConfig) -> int:
+    return -1 if field.start[0] < 0 else 1
+
+
+def _object_slots(rng: np.random.Generator, n_tasks: int, n_objects: int) -> set[int]:
+    # Choose object positions among n_tasks with no two adjacent: pick n_objects slots
+    # among the n_tasks - n_objects + 1 "gaps" of the pole sequence (stars and bars).
+    gaps = np.sort(rng.choice(n_tasks - n_objects + 1, size=n_objects, replace=False))
+    return {int(g) + i for i, g in enumerate(gaps)}
+
+
+def _poles(rng: np.random.Generator, n: int, field: FieldConfig) -> list[str]:
+    side = _start_side(field)
+    out = []
+    for _ in range(n):
+        side = -side
+        choices = sorted(k for k in field.poles if field.side(k) == side)
+        out.append(pole_label(int(rng.choice(choices))))
+    return out
+
+
+def trial_targets(seed: int, field: FieldConfig = FieldConfig(), n_tasks: int = 10, n_objects: int = 2) -> list[str]:
+    """The 10 targets of one trial, reproducible from `seed`."""
+    if not 0 <= n_objects <= (n_tasks + 1) // 2:
+        raise ValueError(f"{n_objects} objects cannot be placed among {n_tasks} tasks without two in a row")
+    rng = np.random.default_rng(seed)
+    slots = _object_slots(rng, n_tasks, n_objects)
+    poles = iter(_poles(rng, n_tasks - n_objects, field))
+    return [OBJECT if i in slots else next(poles) for i in range(n_tasks)]
+
+
+def walk_targets(seed: int, n: int, field: FieldConfig = FieldConfig()) -> list[str]:
+    """Familiarization and practice: walks between poles, alternating sides."""
+    if n < 0:
+        raise ValueError("the number of walks must be >= 0")
+    return _poles(np.random.default_rng(seed), n, field)

@@ -1,0 +1,95 @@
+"""Headless runs: two agents facing each other, and whole phases with a simulated participant."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from model.agents import ModelRobot, RandomWalker, SimulatedParticipant, StillRobot
+from model.geometry import Pose
+from model.params import (
+    FieldConfig,
+    ModelRobotConfig,
+    ParticipantConfig,
+    PopulationConfig,
+    RandomWalkerConfig,
+    Spread,
+    State,
+)
+from model.protocol import OBJECT
+from model.trial import PhaseRun, Robot, TickRecord
+
+
+def simulate_pair(agent1: Robot, agent2: Robot, n_ticks: int, field: FieldConfig | None = None) -> np.ndarray:
+    """Both agents step every tick, each observing the other's last move.
+
+    Returns poses of shape (n_ticks + 1, 2, 3): [tick, agent, (x, y, yaw)].
+    """
+    out = np.empty((n_ticks + 1, 2, 3))
+    out[0] = [agent1.pose, agent2.pose]
+    prev2 = agent2.pose
+    for k in range(n_ticks):
+        before1 = agent1.pose
+        agent1.step(prev2, agent2.pose, field)
+        prev2 = agent2.pose
+        agent2.step(before1, agent1.pose, field)
+        out[k + 1] = [agent1.pose, agent2.pose]
+    return out
+
+
+def make_robot(condition: ModelRobotConfig | RandomWalkerConfig | None, field: FieldConfig, rng: np.random.Generator) -> Robot:
+    """A robot at home for a condition: a model robot, a random walker, or (None) a still robot."""
+    home = Pose(field.home[0], field.home[1], 0.0)
+    if isinstance(condition, ModelRobotConfig):
+        return ModelRobot(condition, home)
+    if isinstance(condition, RandomWalkerConfig):
+        return RandomWalker(condition, home, rng)
+    return StillRobot(home)
+
+
+@dataclass
+class PhaseResult:
+    records: list[TickRecord]
+    timed_out_tasks: int  # tasks the simulated participant did not finish within the cap (skipped)
+
+
+def run_phase(phase: PhaseRun, participant: SimulatedParticipant, max_task_ticks: int = 1200) -> PhaseResult:
+    """Tick a phase to its end with a simulated participant; a task over the cap is skipped."""
+    records: list[TickRecord] = []
+    timed_out = 0
+    task_ticks = 0
+    robot_before: Pose | None = None
+    while not phase.done:
+        if phase.prepare():
+            task_ticks = 0
+            robot_before = None
+        robot_now = phase.robot.pose if phase.robot is not None else None
+        participant.step(
+            phase.target_position(), phase.target == OBJECT, robot_before or robot_now, robot_now, phase.field
+        )
+        robot_before = robot_now
+        task_ticks += 1
+        if task_ticks >= max_task_ticks:
+            phase.skip()
+            timed_out += 1
+        records.append(phase.step(participant.pose))
+    return PhaseResult(records, timed_out)
+
+
+def draw_participant(pop: PopulationConfig, rng: np.random.Generator) -> ParticipantConfig:
+    """One simulated participant from the population (one per trial, SPEC §3.5)."""
+
+    def draw(s: Spread) -> float:
+        return float(np.clip(s.mean + s.sd * rng.standard_normal(), s.low, s.high))
+
+    base = ParticipantConfig()
+    return ParticipantConfig(
+        psi=draw(pop.psi),
+        initial=State(c=draw(pop.c0), a=draw(pop.a0)),
+        behaviour=base.behaviour.model_copy(update={"max_speed": draw(pop.speed)}),
+        goal_weight_pole=draw(pop.goal_weight_pole),
+        goal_weight_object=draw(pop.goal_weight_object),
+        noise_pos=draw(pop.noise_pos),
+        noise_yaw=draw(pop.noise_yaw),
+    )

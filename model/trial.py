@@ -1,0 +1,142 @@
+"""One phase of the protocol (familiarization, practice or a trial) as a pure state machine.
+
+The server feeds it the participant's pose from the keyboard, the headless simulation
+from a simulated participant; both get the same robot reset, reach rule and events.
+Each call of `step` is one 50 ms tick and returns the row the logger writes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field as dc_field
+from typing import Protocol
+
+from model.geometry import Pose, facing
+from model.params import FieldConfig
+from model.protocol import OBJECT, pole_index
+
+XY = tuple[float, float]
+
+
+class Robot(Protocol):
+    pose: Pose
+
+    def reset(self, pose: Pose) -> None: ...
+
+    def step(self, other_before: Pose, other_after: Pose, field: FieldConfig | None = None) -> Pose: ...
+
+
+@dataclass(frozen=True)
+class TickRecord:
+    tick: int  # 50 ms periods of active time since the phase began
+    task: int  # 1-based
+    target: str  # "pole:K" or "object"
+    target_xy: XY
+    participant: Pose
+    robot: Pose | None
+    robot_state: tuple[float, float] | None  # (c, a) of a model robot
+    robot_est: tuple[float, float] | None  # its estimate (c_hat, a_hat) of the participant
+    events: tuple[str, ...] = dc_field(default_factory=tuple)
+
+
+def object_position(robot: Pose, field: FieldConfig) -> XY:
+    return robot.x + field.object_offset * math.cos(robot.yaw), robot.y + field.object_offset * math.sin(robot.yaw)
+
+
+class PhaseRun:
+    """The tasks of one phase, ticked one 50 ms period at a time."""
+
+    def __init__(self, targets: list[str], field: FieldConfig, robot: Robot | None, participant: Pose):
+        if not targets:
+            raise ValueError("a phase needs at least one target")
+        if robot is None and OBJECT in targets:
+            raise ValueError("object targets need a robot")
+        self.targets = list(targets)
+        self.field = field
+        self.robot = robot
+        self.participant = participant  # the last logged pose
+        self.task_index = 0
+        self.tick = 0
+        self._started = False
+        self._skip = False
+
+    @property
+    def done(self) -> bool:
+        return self.task_index >= len(self.targets)
+
+    @property
+    def target(self) -> str:
+        return self.targets[min(self.task_index, len(self.targets) - 1)]
+
+    def target_position(self) -> XY:
+        k = pole_index(self.target)
+        if k is not None:
+            return self.field.poles[k]
+        assert self.robot is not None
+        return object_position(self.robot.pose, self.field)
+
+    def robot_home(self, participant: Pose) -> None:
+        """Robot back at home facing the participant (a random walker picks its own heading)."""
+        if self.robot is not None:
+            home = self.field.home
+            self.robot.reset(Pose(home[0], home[1], facing(home, (participant.x, participant.y))))
+
+    def prepare(self) -> bool:
+        """Begin the current task if it has not begun; True if this tick is its first."""
+        if self._started or self.done:
+            return False
+        self._started = True
+        self.robot_home(self.participant)
+        return True
+
+    def skip(self) -> None:
+        """The experimenter skips the current task: it ends at the next tick, marked `skipped`."""
+        self._skip = True
+
+    def interrupt(self) -> None:
+        """After a pause the task continues with the robot at home (SPEC §5)."""
+        if self._started:
+            self.robot_home(self.participant)
+
+    def reached(self, p: Pose) -> bool:
+        k = pole_index(self.target)
+        if k is not None:
+            tx, ty = self.field.poles[k]
+            return math.hypot(p.x - tx, p.y - ty) <= self.field.reach_pole
+        assert self.robot is not None
+        return math.hypot(p.x - self.robot.pose.x, p.y - self.robot.pose.y) <= self.field.reach_object
+
+    def step(self, participant: Pose) -> TickRecord:
+        if self.done:
+            raise RuntimeError("the phase is over")
+        events: list[str] = []
+        first = self.prepare()
+        if first:
+            events.append("task_start")
+        before = participant if first else self.participant
+        if self.robot is not None:
+            self.robot.step(before, participant, self.field)
+        self.participant = participant
+        task, target, target_xy = self.task_index + 1, self.target, self.target_position()
+        if self._skip:
+            events.append("skipped")
+        elif self.reached(participant):
+            events.append("reached")
+        robot = self.robot
+        record = TickRecord(
+            tick=self.tick,
+            task=task,
+            target=target,
+            target_xy=target_xy,
+            participant=participant,
+            robot=robot.pose if robot is not None else None,
+            robot_state=getattr(robot, "state", None),
+            robot_est=getattr(robot, "est", None),
+            events=tuple(events),
+        )
+        if self._skip or "reached" in events:
+            self._skip = False
+            self._started = False
+            self.task_index += 1
+        self.tick += 1
+        return record
