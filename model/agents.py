@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from model.behaviour import behave, keep_distance, social_gradient
+from model.behaviour import behave, keep_distance, saturate, social_gradient
 from model.estimation import Grid, estimate
 from model.field import block
 from model.geometry import Pose, wrap
@@ -126,10 +126,8 @@ class SimulatedParticipant:
                 self.state = consider(self.state, self.est, self.cfg.psi)
             c, a = self.social_state(object_task)
             g = social_gradient(p, robot_after, b)
-            gx, gy = c * g.g1x + a * g.g2x, c * g.g1y + a * g.g2y
-            n = math.hypot(gx, gy)
-            if n > 1e-300:
-                sx, sy = gx * math.tanh(b.speed_gain * n) / n, gy * math.tanh(b.speed_gain * n) / n
+            f_r, f_t = saturate(c * g.g1r + a * g.g2r, c * g.g1t + a * g.g2t, b.speed_gain)
+            sx, sy = f_r * g.ux - f_t * g.uy, f_r * g.uy + f_t * g.ux
         w = self.cfg.goal_weight_object if object_task else self.cfg.goal_weight_pole
         tx, ty = target[0] - p.x, target[1] - p.y
         dist = math.hypot(tx, ty)

@@ -8,7 +8,8 @@ kappa(r) = exp(-max(r - r0, 0) / lambda). Satisfaction of agent i:
 Each tick the agent takes one bounded step up the gradient of S_i in its own position
 and yaw. Because S is linear in (c, a), the gradient is c * G1 + a * G2 (position) and
 a * Y2 (yaw), where G1, G2, Y2 depend on the geometry only: `social_gradient` computes
-them once and the estimator evaluates every candidate state from them.
+them once and the estimator evaluates every candidate state from them. Speeds saturate
+smoothly (tanh): the step toward/away from the other first, sideways with what is left.
 """
 
 from __future__ import annotations
@@ -21,13 +22,19 @@ from model.params import DT, Behaviour, State
 
 
 class Gradient(NamedTuple):
-    """Geometry-only parts of grad S for agent i facing agent j."""
+    """Geometry-only parts of grad S for agent i facing agent j, in the frame (u, n).
 
-    g1x: float  # d I(r, theta_ji) / d p_i  (the control term)
-    g1y: float
-    g2x: float  # d I(r, theta_ij) / d p_i  (the acceptance term)
-    g2y: float
+    u points from i to j, n is u turned +90 deg. `r` components are along u (toward the
+    other), `t` components along n.
+    """
+
+    g1r: float  # d I(r, theta_ji) / d p_i  (the control term)
+    g1t: float
+    g2r: float  # d I(r, theta_ij) / d p_i  (the acceptance term)
+    g2t: float
     y2: float  # d I(r, theta_ij) / d yaw_i (only acceptance depends on own yaw)
+    ux: float
+    uy: float
 
 
 def kappa(r: float, b: Behaviour) -> float:
@@ -38,9 +45,7 @@ def social_gradient(me: Pose, other: Pose, b: Behaviour) -> Gradient:
     dx, dy = other.x - me.x, other.y - me.y
     r = math.hypot(dx, dy)
     if r < 1e-9:
-        return Gradient(0.0, 0.0, 0.0, 0.0, 0.0)
-    ux, uy = dx / r, dy / r
-    nx, ny = -uy, ux  # +90 deg from u: the direction in which both bearings grow
+        return Gradient(0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0)
     k = kappa(r, b)
     # d kappa / dr is -kappa / lambda beyond r0 and 0 inside: the radial pull stops at r0.
     pull = k / b.range if r > b.personal_distance else 0.0
@@ -49,29 +54,37 @@ def social_gradient(me: Pose, other: Pose, b: Behaviour) -> Gradient:
     e_ji = wrap(bearing + math.pi - other.yaw)  # where I am, off the other's front
     tang = k / (2.0 * r)
     # Moving by dp turns both bearings by -(n . dp) / r, hence the +sin terms along n.
-    g1r = pull * (1.0 + math.cos(e_ji)) / 2.0
-    g2r = pull * (1.0 + math.cos(e_ij)) / 2.0
-    g1t = tang * math.sin(e_ji)
-    g2t = tang * math.sin(e_ij)
     return Gradient(
-        g1r * ux + g1t * nx,
-        g1r * uy + g1t * ny,
-        g2r * ux + g2t * nx,
-        g2r * uy + g2t * ny,
+        pull * (1.0 + math.cos(e_ji)) / 2.0,
+        tang * math.sin(e_ji),
+        pull * (1.0 + math.cos(e_ij)) / 2.0,
+        tang * math.sin(e_ij),
         k * math.sin(e_ij) / 2.0,
+        dx / r,
+        dy / r,
     )
+
+
+def saturate(g_r: float, g_t: float, gain: float) -> tuple[float, float]:
+    """Fractions of the top speed along u and n, at most 1 together.
+
+    The radial part saturates first (tanh) and the tangential part gets what speed is
+    left, so the approach speed rises monotonically with c and with a (property P4);
+    saturating the whole vector at once lets a growing sideways pull steal approach.
+    """
+    f_r = math.tanh(gain * g_r)
+    return f_r, math.sqrt(max(0.0, 1.0 - f_r * f_r)) * math.tanh(gain * g_t)
 
 
 def social_step(grad: Gradient, s: State | tuple[float, float], b: Behaviour) -> tuple[float, float, float]:
     """(dx, dy, dyaw) of one tick for state s: bounded steps up grad S."""
     c, a = (s.c, s.a) if isinstance(s, State) else s
-    gx = c * grad.g1x + a * grad.g2x
-    gy = c * grad.g1y + a * grad.g2y
-    n = math.hypot(gx, gy)
-    # tanh saturates speed and turn smoothly at their maxima; tanh(k n)/n -> k as n -> 0.
-    scale = b.max_speed * DT * (math.tanh(b.speed_gain * n) / n if n > 1e-300 else b.speed_gain)
+    f_r, f_t = saturate(c * grad.g1r + a * grad.g2r, c * grad.g1t + a * grad.g2t, b.speed_gain)
+    step = b.max_speed * DT
+    dx = step * (f_r * grad.ux - f_t * grad.uy)
+    dy = step * (f_r * grad.uy + f_t * grad.ux)
     dyaw = b.turn_rate * DT * math.tanh(b.turn_gain * a * grad.y2)
-    return gx * scale, gy * scale, dyaw
+    return dx, dy, dyaw
 
 
 def keep_distance(before: tuple[float, float], after: tuple[float, float], other: tuple[float, float], d_min: float) -> tuple[float, float]:

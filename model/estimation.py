@@ -52,16 +52,15 @@ def likelihood(
 def _squared_error(grid: Grid, observer: Pose, before: Pose, after: Pose, b: Behaviour) -> np.ndarray:
     # The other is the acting agent: its gradient is taken toward the observer.
     gr = social_gradient(before, observer, b)
-    gx = grid.c * gr.g1x + grid.a * gr.g2x
-    gy = grid.c * gr.g1y + grid.a * gr.g2y
-    n = np.hypot(gx, gy)
-    scale = b.max_speed * DT * np.tanh(b.speed_gain * n) / np.maximum(n, 1e-300)
-    scale[n <= 1e-300] = b.max_speed * DT * b.speed_gain
+    # The same saturation as behaviour.saturate, on every candidate at once.
+    f_r = np.tanh(b.speed_gain * (grid.c * gr.g1r + grid.a * gr.g2r))
+    f_t = np.sqrt(np.maximum(0.0, 1.0 - f_r * f_r)) * np.tanh(b.speed_gain * (grid.c * gr.g1t + grid.a * gr.g2t))
+    step = b.max_speed * DT
     # Only the acceptance row matters for the turn: 41 values, broadcast over c.
     dyaw = b.turn_rate * DT * np.tanh(b.turn_gain * gr.y2 * grid.a)
     # Predicted pose of the other relative to the observer (observer held fixed).
-    qx = (before.x - observer.x) + gx * scale
-    qy = (before.y - observer.y) + gy * scale
+    qx = (before.x - observer.x) + step * (f_r * gr.ux - f_t * gr.uy)
+    qy = (before.y - observer.y) + step * (f_r * gr.uy + f_t * gr.ux)
     r_pred = np.hypot(qx, qy)
     bearing = np.arctan2(qy, qx)  # of the other, from the observer
     th_obs = np.abs(np.mod(bearing - observer.yaw + np.pi, 2 * np.pi) - np.pi)
@@ -69,7 +68,6 @@ def _squared_error(grid: Grid, observer: Pose, before: Pose, after: Pose, b: Beh
 
     seen = relative(observer, after)
     r0 = max(math.hypot(before.x - observer.x, before.y - observer.y), 1e-6)
-    step = b.max_speed * DT
     s_r = step
     s_obs = step / r0
     s_oth = b.turn_rate * DT + step / r0

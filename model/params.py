@@ -44,6 +44,14 @@ class Behaviour(_Frozen):
         return self
 
 
+PARTICIPANT_BEHAVIOUR = Behaviour(max_speed=1.2, range=1.5)
+"""A walking person: faster than the robot, and socially sensitive over a shorter range.
+
+On SPEC §4's 14 m walks a range of 2 m let the robot's presence outweigh the goal from
+the far side of the field; 1.5 m keeps avoidance within a few metres (docs/MODEL.md).
+"""
+
+
 class EstimatorConfig(_Frozen):
     """Grid search of the estimator h (SPEC §3.3)."""
 
@@ -61,7 +69,7 @@ class ModelRobotConfig(_Frozen):
     initial: State = State(c=0.5, a=0.5)
     behaviour: Behaviour = Behaviour()
     observed: Behaviour = Field(
-        default_factory=lambda: Behaviour(max_speed=1.2, turn_rate=math.pi / 2),
+        default_factory=lambda: PARTICIPANT_BEHAVIOUR,
         description="phi_2 the robot assumes for the participant when it estimates",
     )
     estimator: EstimatorConfig = EstimatorConfig()
@@ -90,10 +98,10 @@ class ParticipantConfig(_Frozen):
     psi: float = Field(-0.01, gt=-1.0, lt=1.0)
     initial: State = State(c=-0.3, a=-0.3)
     approach_state: State = State(c=0.5, a=0.5)
-    behaviour: Behaviour = Field(default_factory=lambda: Behaviour(max_speed=1.2))
+    behaviour: Behaviour = Field(default_factory=lambda: PARTICIPANT_BEHAVIOUR)
     observed: Behaviour = Field(default_factory=Behaviour, description="phi it assumes for the robot")
     estimator: EstimatorConfig = EstimatorConfig()
-    goal_weight_pole: float = Field(0.4, ge=0)
+    goal_weight_pole: float = Field(1.0, ge=0)
     goal_weight_object: float = Field(1.0, ge=0)
     noise_pos: float = Field(0.0, ge=0, description="m per tick, sd of position noise")
     noise_yaw: float = Field(0.0, ge=0, description="rad per tick, sd of yaw noise")
@@ -124,7 +132,7 @@ class PopulationConfig(_Frozen):
     psi: Spread = Spread(mean=-0.01, sd=0.003, low=-0.05, high=0.0)
     c0: Spread = Spread(mean=-0.3, sd=0.1, low=-1.0, high=1.0)
     a0: Spread = Spread(mean=-0.3, sd=0.1, low=-1.0, high=1.0)
-    goal_weight_pole: Spread = Spread(mean=0.4, sd=0.05, low=0.3, high=0.5)
+    goal_weight_pole: Spread = Spread(mean=1.0, sd=0.1, low=0.7, high=1.3)
     goal_weight_object: Spread = Spread(mean=1.0, sd=0.0, low=0.5, high=2.0)
     speed: Spread = Spread(mean=1.2, sd=0.1, low=0.8, high=1.6)
     noise_pos: Spread = Spread(mean=0.002, sd=0.0, low=0.0, high=0.05)

@@ -58,6 +58,7 @@ class PhaseRun:
         self.task_index = 0
         self.tick = 0
         self._started = False
+        self._fresh = False  # begun, but its first tick not yet logged
         self._skip = False
 
     @property
@@ -86,6 +87,7 @@ class PhaseRun:
         if self._started or self.done:
             return False
         self._started = True
+        self._fresh = True
         self.robot_home(self.participant)
         return True
 
@@ -110,7 +112,8 @@ class PhaseRun:
         if self.done:
             raise RuntimeError("the phase is over")
         events: list[str] = []
-        first = self.prepare()
+        self.prepare()
+        first, self._fresh = self._fresh, False
         if first:
             events.append("task_start")
         before = participant if first else self.participant

@@ -1,0 +1,102 @@
+"""P1-P4 of SPEC §3.2: what 'approach' and 'avoidance' mean for f."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from model.behaviour import behave, kappa, social_gradient, social_step
+from model.geometry import Pose, relative
+from model.params import Behaviour
+
+B = Behaviour()
+angles = st.floats(-math.pi, math.pi, allow_nan=False)
+
+
+def run_alone(me: Pose, other: Pose, s: tuple[float, float], ticks: int) -> list[Pose]:
+    """The agent acts toward a still other for `ticks` ticks."""
+    out = [me]
+    for _ in range(ticks):
+        out.append(behave(out[-1], other, s, B))
+    return out
+
+
+def presence(me: Pose, other: Pose) -> float:
+    """I(r, theta_ji): how much `me` is in the other's view."""
+    rel = relative(me, other)
+    return kappa(rel.r, B) * (1 + math.cos(rel.theta_ji)) / 2
+
+
+@given(x=st.floats(-5, 5), y=st.floats(-5, 5), yaw=angles, oyaw=angles)
+def test_p1_neutral_state_makes_no_social_movement(x: float, y: float, yaw: float, oyaw: float) -> None:
+    me = Pose(x, y, yaw)
+    after = behave(me, Pose(0.0, 0.0, oyaw), (0.0, 0.0), B)
+    assert after == Pose(me.x, me.y, math.atan2(math.sin(yaw), math.cos(yaw))) or (
+        math.isclose(after.x, x) and math.isclose(after.y, y) and math.isclose(math.cos(after.yaw - yaw), 1.0)
+    )
+
+
+@settings(deadline=None)
+@given(bearing=angles, yaw=angles, oyaw=angles, c=st.floats(0.2, 1.0), a=st.floats(0.2, 1.0))
+def test_p2_positive_state_approaches_to_personal_distance_and_faces(
+    bearing: float, yaw: float, oyaw: float, c: float, a: float
+) -> None:
+    other = Pose(0.0, 0.0, oyaw)
+    me = Pose(5.0 * math.cos(bearing), 5.0 * math.sin(bearing), yaw)
+    # Facing exactly away is an equilibrium of the turn (the yaw gradient is 0 there).
+    assume(relative(me, other).theta_ij < math.pi - 1e-3)
+    path = run_alone(me, other, (c, a), 800)
+    r = [relative(p, other).r for p in path]
+    assert min(r) >= B.min_distance - 1e-9
+    step = B.max_speed * 0.05
+    assert B.personal_distance - step - 1e-6 <= r[-1] <= B.personal_distance + 0.05
+    assert relative(path[-1], other).theta_ij < math.radians(5)  # ends facing the other
+
+
+@settings(deadline=None)
+@given(
+    r0=st.floats(1.5, 5.0),
+    bearing=angles,
+    yaw=angles,
+    oyaw=angles,
+    c=st.floats(-1.0, -0.2),
+    a=st.floats(-1.0, -0.2),
+)
+def test_p3_negative_state_never_closes_in_and_leaves_the_others_view(
+    r0: float, bearing: float, yaw: float, oyaw: float, c: float, a: float
+) -> None:
+    other = Pose(0.0, 0.0, oyaw)
+    me = Pose(r0 * math.cos(bearing), r0 * math.sin(bearing), yaw)
+    path = run_alone(me, other, (c, a), 600)  # 30 s: long enough for the retreat to dominate
+    r = np.array([relative(p, other).r for p in path])
+    assert np.all(np.diff(r) >= -1e-12)
+    start, end = presence(path[0], other), presence(path[-1], other)
+    # Right behind the other, presence is at its minimum (0) already: any sideways move
+    # raises it a little, so an agent that starts out of view need only stay out of it.
+    assert end < start or end < 1e-3
+
+
+def approach_speed(me: Pose, other: Pose, s: tuple[float, float]) -> float:
+    dx, dy, _ = social_step(social_gradient(me, other, B), s, B)
+    return relative(me, other).r - relative(Pose(me.x + dx, me.y + dy, me.yaw), other).r
+
+
+def turn_toward(me: Pose, other: Pose, s: tuple[float, float]) -> float:
+    _, _, dyaw = social_step(social_gradient(me, other, B), s, B)
+    before = relative(me, other).theta_ij
+    return before - relative(Pose(me.x, me.y, me.yaw + dyaw), other).theta_ij
+
+
+@settings(deadline=None)
+@given(r0=st.floats(1.2, 5.0), bearing=angles, yaw=angles, oyaw=angles, fixed=st.floats(-1.0, 1.0))
+def test_p4_approach_grows_with_c_and_turn_grows_with_a(r0: float, bearing: float, yaw: float, oyaw: float, fixed: float) -> None:
+    other = Pose(0.0, 0.0, oyaw)
+    me = Pose(r0 * math.cos(bearing), r0 * math.sin(bearing), yaw)
+    grid = np.linspace(-1, 1, 21)
+    speeds = [approach_speed(me, other, (float(c), fixed)) for c in grid]
+    turns = [turn_toward(me, other, (fixed, float(a))) for a in grid]
+    assert np.all(np.diff(speeds) >= -1e-9), speeds
+    assert np.all(np.diff(turns) >= -1e-9), turns

@@ -1,0 +1,97 @@
+"""h recovers f's own states (SPEC §3.3): exactly on the grid, within the resolution off it.
+
+Degenerate regions, where f is flat in a direction of the state and no estimator can
+tell states apart (docs/MODEL.md): the observer right behind the other (one of the two
+involvement terms and its gradient vanish), and saturated speed, sideways speed or
+turn (tanh ~ 1), as happens close to the other.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from model.behaviour import Gradient, behave, social_gradient
+from model.estimation import Grid, estimate, estimate_naive, likelihood
+from model.geometry import Pose
+from model.params import PARTICIPANT_BEHAVIOUR, EstimatorConfig
+
+B = PARTICIPANT_BEHAVIOUR.model_copy(update={"min_distance": 0.0})
+GRID = Grid(EstimatorConfig())
+angles = st.floats(-math.pi, math.pi, allow_nan=False)
+grid_index = st.integers(0, len(GRID.values) - 1)
+
+
+def degenerate(g: Gradient, c: float, a: float) -> bool:
+    weak = math.hypot(g.g1r, g.g1t) < 1e-3 or math.hypot(g.g2r, g.g2t) < 1e-3 or abs(g.y2) < 1e-3
+    pulls = [B.speed_gain * (c * g.g1r + a * g.g2r), B.speed_gain * (c * g.g1t + a * g.g2t), B.turn_gain * a * g.y2]
+    saturated = any(abs(math.tanh(p)) > 0.999 for p in pulls)
+    return weak or saturated
+
+
+def scene(r: float, bearing: float, yaw_obs: float, yaw_oth: float) -> tuple[Pose, Pose]:
+    return Pose(0.0, 0.0, yaw_obs), Pose(r * math.cos(bearing), r * math.sin(bearing), yaw_oth)
+
+
+@settings(deadline=None, max_examples=300)
+@given(r=st.floats(0.8, 6.0), bearing=angles, yo=angles, yt=angles, ci=grid_index, ai=grid_index)
+def test_states_on_the_grid_are_recovered_exactly(r: float, bearing: float, yo: float, yt: float, ci: int, ai: int) -> None:
+    observer, other = scene(r, bearing, yo, yt)
+    c, a = float(GRID.values[ci]), float(GRID.values[ai])
+    assume(not degenerate(social_gradient(other, observer, B), c, a))
+    moved = behave(other, observer, (c, a), B)
+    assert estimate(GRID, observer, other, moved, B, (0.0, 0.0)) == (c, a)
+
+
+def test_states_off_the_grid_are_recovered_within_the_resolution() -> None:
+    rng = np.random.default_rng(7)
+    hits = total = hits_nd = total_nd = 0
+    for _ in range(1000):
+        observer, other = scene(rng.uniform(0.8, 6.0), *rng.uniform(-math.pi, math.pi, 3))
+        c, a = rng.uniform(-1, 1, 2)
+        moved = behave(other, observer, (c, a), B)
+        ec, ea = estimate(GRID, observer, other, moved, B, (0.0, 0.0))
+        ok = abs(ec - c) <= GRID.resolution + 1e-12 and abs(ea - a) <= GRID.resolution + 1e-12
+        nd = not degenerate(social_gradient(other, observer, B), c, a)
+        hits, total = hits + ok, total + 1
+        hits_nd, total_nd = hits_nd + (ok and nd), total_nd + nd
+    share, share_nd = hits / total, hits_nd / total_nd
+    print(f"within {GRID.resolution}: {share:.1%} of all, {share_nd:.1%} outside the degenerate regions")
+    # Measured: 81.9 % of all, 87.3 % outside the degenerate regions (docs/MODEL.md). The
+    # misses are mostly in c by 1-2 grid steps: with the turn pinning a, the nearest
+    # candidate is not always the best one on an elongated error surface.
+    assert share >= 0.78
+    assert share_nd >= 0.84
+
+
+def test_ties_go_to_the_candidate_nearest_the_previous_estimate() -> None:
+    # A still agent far away: every candidate with c, a that cancel is as good as (0, 0);
+    # the search must keep the previous estimate's neighbourhood, not the grid's corner.
+    observer, other = scene(30.0, 0.0, 0.0, math.pi)
+    for previous in [(0.5, -0.5), (-0.8, 0.8), (0.0, 0.0)]:
+        err = 1.0 - likelihood(GRID, observer, other, other, B)
+        ties = np.argwhere(err <= err.min() + 1e-9)
+        assert len(ties) > 1
+        est = estimate(GRID, observer, other, other, B, previous)
+        d2 = [(GRID.values[i] - previous[0]) ** 2 + (GRID.values[j] - previous[1]) ** 2 for i, j in ties]
+        assert (est[0] - previous[0]) ** 2 + (est[1] - previous[1]) ** 2 == min(d2)
+
+
+def test_likelihood_is_bounded_and_peaks_at_the_true_state() -> None:
+    observer, other = scene(2.5, 0.7, 0.3, -2.0)
+    moved = behave(other, observer, (0.5, -0.25), B)
+    lik = likelihood(GRID, observer, other, moved, B)
+    assert lik.min() >= 0.0 and lik.max() <= 1.0
+    i, j = np.unravel_index(np.argmax(lik), lik.shape)
+    assert (GRID.values[i], GRID.values[j]) == (0.5, -0.25)
+
+
+@settings(deadline=None, max_examples=25)
+@given(r=st.floats(0.8, 6.0), bearing=angles, yo=angles, yt=angles, c=st.floats(-1, 1), a=st.floats(-1, 1))
+def test_vectorised_search_matches_the_plain_loop(r: float, bearing: float, yo: float, yt: float, c: float, a: float) -> None:
+    observer, other = scene(r, bearing, yo, yt)
+    moved = behave(other, observer, (c, a), B)
+    assert estimate(GRID, observer, other, moved, B, (0.1, 0.1)) == estimate_naive(GRID, observer, other, moved, B, (0.1, 0.1))

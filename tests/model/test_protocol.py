@@ -1,0 +1,62 @@
+"""The target rules of SPEC §4, for many seeds."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from model.params import FieldConfig
+from model.protocol import OBJECT, pole_index, trial_targets, walk_targets
+
+FIELD = FieldConfig()
+seeds = st.integers(0, 2**32 - 1)
+
+
+def pole_sides(targets: list[str]) -> list[int]:
+    return [FIELD.side(k) for k in (pole_index(t) for t in targets) if k is not None]
+
+
+@given(seed=seeds)
+def test_a_trial_has_eight_poles_and_two_objects_never_in_a_row(seed: int) -> None:
+    t = trial_targets(seed, FIELD)
+    assert len(t) == 10
+    assert t.count(OBJECT) == 2
+    assert all(not (x == OBJECT and y == OBJECT) for x, y in zip(t, t[1:]))
+    assert all(x == OBJECT or pole_index(x) in FIELD.poles for x in t)
+
+
+@given(seed=seeds)
+def test_each_pole_is_on_the_side_opposite_the_previous_pole(seed: int) -> None:
+    sides = pole_sides(trial_targets(seed, FIELD))
+    start_side = -1 if FIELD.start[0] < 0 else 1
+    assert sides[0] == -start_side
+    assert all(a == -b for a, b in zip(sides, sides[1:]))
+
+
+@given(seed=seeds, n=st.integers(0, 12))
+def test_walks_alternate_sides_and_have_no_object(seed: int, n: int) -> None:
+    t = walk_targets(seed, n, FIELD)
+    assert len(t) == n and OBJECT not in t
+    sides = pole_sides(t)
+    assert all(a == -b for a, b in zip(sides, sides[1:]))
+
+
+def test_same_seed_same_targets_and_seeds_differ() -> None:
+    assert trial_targets(42, FIELD) == trial_targets(42, FIELD)
+    assert len({tuple(trial_targets(s, FIELD)) for s in range(50)}) > 40
+
+
+def test_every_pole_and_every_object_slot_occurs() -> None:
+    seen_poles, seen_slots = set(), set()
+    for s in range(300):
+        t = trial_targets(s, FIELD)
+        seen_poles |= {pole_index(x) for x in t if x != OBJECT}
+        seen_slots |= {i for i, x in enumerate(t) if x == OBJECT}
+    assert seen_poles == set(FIELD.poles)
+    assert seen_slots == set(range(10))
+
+
+def test_impossible_object_count_is_refused() -> None:
+    with pytest.raises(ValueError, match="without two in a row"):
+        trial_targets(1, FIELD, n_tasks=4, n_objects=3)

@@ -1,0 +1,106 @@
+"""Agents and the phase engine: determinism, bounds, distances, the protocol's task flow."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from model.agents import ModelRobot, RandomWalker, SimulatedParticipant, StillRobot
+from model.geometry import Pose, relative
+from model.params import FieldConfig, ModelRobotConfig, ParticipantConfig, PopulationConfig, RandomWalkerConfig, State
+from model.protocol import OBJECT, trial_targets
+from model.simulation import draw_participant, make_robot, run_phase, simulate_pair
+from model.trial import PhaseRun
+
+FIELD = FieldConfig()
+CONDITIONS = [ModelRobotConfig(psi=0.001), ModelRobotConfig(psi=0.01), RandomWalkerConfig()]
+
+
+def one_trial(cond: ModelRobotConfig | RandomWalkerConfig, seed: int) -> list:
+    rng = np.random.default_rng(seed)
+    robot = make_robot(cond, FIELD, rng)
+    person = SimulatedParticipant(draw_participant(PopulationConfig(), rng), Pose(*FIELD.start), rng)
+    return run_phase(PhaseRun(trial_targets(seed, FIELD), FIELD, robot, person.pose), person).records
+
+
+@pytest.mark.parametrize("cond", CONDITIONS, ids=["psi=0.001", "psi=0.01", "RW"])
+def test_same_seed_gives_the_same_trajectory(cond) -> None:
+    a, b = one_trial(cond, 3), one_trial(cond, 3)
+    assert a == b
+    assert a != one_trial(cond, 4)
+
+
+@pytest.mark.parametrize("cond", CONDITIONS, ids=["psi=0.001", "psi=0.01", "RW"])
+def test_a_simulated_trial_finishes_all_ten_tasks_and_keeps_its_distance(cond) -> None:
+    recs = one_trial(cond, 11)
+    assert [r.task for r in recs if "reached" in r.events] == list(range(1, 11))
+    assert [r.tick for r in recs] == list(range(len(recs)))
+    d = [math.hypot(r.participant.x - r.robot.x, r.participant.y - r.robot.y) for r in recs]
+    assert min(d) >= ParticipantConfig().behaviour.min_distance - 1e-9
+
+
+def test_robot_is_home_facing_the_participant_at_every_task_start() -> None:
+    recs = one_trial(ModelRobotConfig(psi=0.005), 5)
+    starts = [(i, r) for i, r in enumerate(recs) if "task_start" in r.events]
+    assert len(starts) == 10
+    for i, r in starts:
+        before = recs[i - 1].participant if i else r.participant
+        # The first tick already moves the robot one step from home: within one step of it.
+        assert math.hypot(r.robot.x - FIELD.home[0], r.robot.y - FIELD.home[1]) <= 0.8 * 0.05 + 1e-9
+        assert relative(Pose(FIELD.home[0], FIELD.home[1], r.robot.yaw), before).theta_ij < math.radians(10)
+
+
+def test_the_model_robot_resets_its_state_each_task() -> None:
+    recs = one_trial(ModelRobotConfig(psi=0.01), 2)
+    for r in recs:
+        if "task_start" in r.events:
+            assert max(abs(r.robot_state[0] - 0.5), abs(r.robot_state[1] - 0.5)) <= 0.01 * 2 + 1e-9
+
+
+@settings(deadline=None, max_examples=15)
+@given(seed=st.integers(0, 10_000))
+def test_the_random_walker_stays_in_the_field(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    rw = RandomWalker(RandomWalkerConfig(), Pose(0.0, 0.0, 0.0), rng)
+    still = Pose(-6.4, 0.0, 0.0)
+    hx, hy = FIELD.width / 2 - FIELD.wall_margin, FIELD.height / 2 - FIELD.wall_margin
+    for _ in range(4000):
+        p = rw.step(still, still, FIELD)
+        assert abs(p.x) <= hx + 1e-9 and abs(p.y) <= hy + 1e-9
+
+
+@settings(deadline=None, max_examples=20)
+@given(
+    s1=st.tuples(st.floats(-1, 1), st.floats(-1, 1)),
+    s2=st.tuples(st.floats(-1, 1), st.floats(-1, 1)),
+    psi1=st.floats(-0.05, 0.05),
+    psi2=st.floats(-0.05, 0.05),
+    r=st.floats(0.7, 6.0),
+    yaw1=st.floats(-math.pi, math.pi),
+    yaw2=st.floats(-math.pi, math.pi),
+)
+def test_no_two_model_agents_ever_come_closer_than_the_minimum_distance(s1, s2, psi1, psi2, r, yaw1, yaw2) -> None:
+    a = ModelRobot(ModelRobotConfig(psi=psi1, initial=State(c=s1[0], a=s1[1])), Pose(0.0, 0.0, yaw1))
+    b = ModelRobot(ModelRobotConfig(psi=psi2, initial=State(c=s2[0], a=s2[1])), Pose(r, 0.0, yaw2))
+    poses = simulate_pair(a, b, 200, FIELD)
+    d = np.hypot(poses[:, 0, 0] - poses[:, 1, 0], poses[:, 0, 1] - poses[:, 1, 1])
+    assert d.min() >= 0.6 - 1e-9
+
+
+def test_skip_ends_the_task_with_a_skipped_event() -> None:
+    phase = PhaseRun(["pole:4", "pole:2"], FIELD, StillRobot(Pose(0, 0, 0)), Pose(*FIELD.start))
+    first = phase.step(Pose(*FIELD.start))
+    phase.skip()
+    second = phase.step(Pose(*FIELD.start))
+    third = phase.step(Pose(*FIELD.start))
+    assert first.events == ("task_start",) and second.events == ("skipped",)
+    assert (second.task, third.task) == (1, 2) and third.events == ("task_start",)
+
+
+def test_object_targets_need_a_robot() -> None:
+    with pytest.raises(ValueError, match="need a robot"):
+        PhaseRun([OBJECT], FIELD, None, Pose(*FIELD.start))
