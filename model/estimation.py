@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from model.behaviour import social_gradient
-from model.geometry import Pose, relative
+from model.geometry import Pose, relative, wrap, wrap_array
 from model.params import DT, Behaviour, EstimatorConfig
 
 _L_SATURATION_SQ = 12.0  # (2 sqrt 3)^2: beyond this every candidate has L = 0
@@ -32,6 +32,8 @@ class Grid:
         self.c = self.values[:, None]
         self.a = self.values[None, :]
         self.resolution = cfg.resolution
+        # Work arrays of the search, reused every tick (one Grid per agent: not shared).
+        self.scratch = tuple(np.empty((n, n)) for _ in range(5))
 
     def nearest_tie(self, mask: np.ndarray, previous: tuple[float, float]) -> tuple[float, float]:
         ci, ai = np.nonzero(mask)
@@ -49,33 +51,68 @@ def likelihood(
     )
 
 
+def _abs_wrap(d: np.ndarray) -> np.ndarray:
+    """|wrap(d)| for d in [-2 pi, 2 pi], in place: pi - ||d| - pi| needs no modulo."""
+    np.abs(d, out=d)
+    d -= np.pi
+    np.abs(d, out=d)
+    np.subtract(np.pi, d, out=d)
+    return d
+
+
 def _squared_error(grid: Grid, observer: Pose, before: Pose, after: Pose, b: Behaviour) -> np.ndarray:
-    # The other is the acting agent: its gradient is taken toward the observer.
+    # The other is the acting agent: its gradient is taken toward the observer. Scalars
+    # are folded into the 41-value axes first so each full-grid step is one array pass,
+    # written into the grid's scratch buffers (this is the robot's per-tick hot path).
     gr = social_gradient(before, observer, b)
-    # The same saturation as behaviour.saturate, on every candidate at once.
-    f_r = np.tanh(b.speed_gain * (grid.c * gr.g1r + grid.a * gr.g2r))
-    f_t = np.sqrt(np.maximum(0.0, 1.0 - f_r * f_r)) * np.tanh(b.speed_gain * (grid.c * gr.g1t + grid.a * gr.g2t))
+    k = b.speed_gain
     step = b.max_speed * DT
-    # Only the acceptance row matters for the turn: 41 values, broadcast over c.
-    dyaw = b.turn_rate * DT * np.tanh(b.turn_gain * gr.y2 * grid.a)
-    # Predicted pose of the other relative to the observer (observer held fixed).
-    qx = (before.x - observer.x) + step * (f_r * gr.ux - f_t * gr.uy)
-    qy = (before.y - observer.y) + step * (f_r * gr.uy + f_t * gr.ux)
-    r_pred = np.hypot(qx, qy)
-    bearing = np.arctan2(qy, qx)  # of the other, from the observer
-    th_obs = np.abs(np.mod(bearing - observer.yaw + np.pi, 2 * np.pi) - np.pi)
-    th_oth = np.abs(np.mod(bearing - before.yaw - dyaw, 2 * np.pi) - np.pi)  # bearing + pi - yaw, wrapped
+    f_r, f_t, qx, qy, t1 = grid.scratch
+    # The same saturation as behaviour.saturate, on every candidate at once.
+    np.add(grid.c * (k * gr.g1r), grid.a * (k * gr.g2r), out=f_r)
+    np.tanh(f_r, out=f_r)
+    np.add(grid.c * (k * gr.g1t), grid.a * (k * gr.g2t), out=f_t)
+    np.tanh(f_t, out=f_t)
+    np.multiply(f_r, f_r, out=t1)
+    np.subtract(1.0, t1, out=t1)
+    np.sqrt(t1, out=t1)
+    f_t *= t1
+    # Predicted position of the other relative to the observer (observer held fixed).
+    np.multiply(f_r, step * gr.ux, out=qx)
+    np.multiply(f_t, step * gr.uy, out=t1)
+    qx -= t1
+    qx += before.x - observer.x
+    np.multiply(f_r, step * gr.uy, out=qy)
+    np.multiply(f_t, step * gr.ux, out=t1)
+    qy += t1
+    qy += before.y - observer.y
 
     seen = relative(observer, after)
     r0 = max(math.hypot(before.x - observer.x, before.y - observer.y), 1e-6)
-    s_r = step
-    s_obs = step / r0
-    s_oth = b.turn_rate * DT + step / r0
-    return (
-        ((r_pred - seen.r) / s_r) ** 2
-        + ((th_obs - seen.theta_ij) / s_obs) ** 2
-        + ((th_oth - seen.theta_ji) / s_oth) ** 2
-    )
+    err = qx * qx  # np.hypot is several times slower than this on small arrays
+    np.multiply(qy, qy, out=t1)
+    err += t1
+    np.sqrt(err, out=err)
+    err -= seen.r
+    err *= 1.0 / step
+    np.square(err, out=err)
+    bearing = np.arctan2(qy, qx, out=f_r)  # of the other, from the observer; f_r is free now
+    np.subtract(bearing, wrap(observer.yaw), out=t1)
+    th = _abs_wrap(t1)
+    th -= seen.theta_ij
+    th *= r0 / step
+    np.square(th, out=th)
+    err += th
+    # Only the acceptance row matters for the turn: 41 values, broadcast over c.
+    # |wrap(bearing + pi - yaw')| = |wrap(bearing - wrap(yaw' - pi))|, in range for _abs_wrap.
+    yaw_back = wrap_array(before.yaw + b.turn_rate * DT * np.tanh(b.turn_gain * gr.y2 * grid.a) - np.pi)
+    np.subtract(bearing, yaw_back, out=t1)
+    th = _abs_wrap(t1)
+    th -= seen.theta_ji
+    th *= 1.0 / (b.turn_rate * DT + step / r0)
+    np.square(th, out=th)
+    err += th
+    return err
 
 
 def estimate(
@@ -87,8 +124,15 @@ def estimate(
     previous: tuple[float, float],
 ) -> tuple[float, float]:
     """h: the other's state (c_hat, a_hat) toward the observer, from its move over one tick."""
-    err = np.minimum(_squared_error(grid, observer, other_before, other_after, b), _L_SATURATION_SQ)
-    best = err.min()
+    err = _squared_error(grid, observer, other_before, other_after, b)
+    best = float(err.min())
+    if best + _TIE >= _L_SATURATION_SQ:
+        # Nothing explains the move (every L = 0): all saturated candidates tie.
+        return grid.nearest_tie(err >= _L_SATURATION_SQ - _TIE, previous)
+    hits = np.flatnonzero(err <= best + _TIE)
+    if hits.size == 1:
+        i, j = divmod(int(hits[0]), grid.values.size)
+        return float(grid.values[i]), float(grid.values[j])
     return grid.nearest_tie(err <= best + _TIE, previous)
 
 

@@ -51,12 +51,14 @@ def make_robot(condition: ModelRobotConfig | RandomWalkerConfig | None, field: F
 @dataclass
 class PhaseResult:
     records: list[TickRecord]
+    participant_states: list[tuple[float, float]]  # the state it acted on, per tick
     timed_out_tasks: int  # tasks the simulated participant did not finish within the cap (skipped)
 
 
 def run_phase(phase: PhaseRun, participant: SimulatedParticipant, max_task_ticks: int = 1200) -> PhaseResult:
     """Tick a phase to its end with a simulated participant; a task over the cap is skipped."""
     records: list[TickRecord] = []
+    states: list[tuple[float, float]] = []
     timed_out = 0
     task_ticks = 0
     robot_before: Pose | None = None
@@ -73,8 +75,9 @@ def run_phase(phase: PhaseRun, participant: SimulatedParticipant, max_task_ticks
         if task_ticks >= max_task_ticks:
             phase.skip()
             timed_out += 1
+        states.append(participant.social_state(phase.target == OBJECT))
         records.append(phase.step(participant.pose))
-    return PhaseResult(records, timed_out)
+    return PhaseResult(records, states, timed_out)
 
 
 def draw_participant(pop: PopulationConfig, rng: np.random.Generator) -> ParticipantConfig:
