@@ -6,7 +6,9 @@ rules, 50 ms tick, phase engine and export writer as the server.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -17,7 +19,7 @@ from tqdm import tqdm
 
 from experiments.export import write_export
 from experiments.records import sample_row
-from experiments.schema import PARTICIPANT_COLUMNS, TICK_SECONDS, TRIAL_COLUMNS, condition_label
+from experiments.schema import PARTICIPANT_COLUMNS, SAMPLE_COLUMNS, TICK_SECONDS, TRIAL_COLUMNS, condition_label
 from model.agents import SimulatedParticipant
 from model.geometry import Pose
 from model.params import FieldConfig, ModelRobotConfig, PopulationConfig, RandomWalkerConfig
@@ -45,6 +47,7 @@ def simulate_experiment(
     field: FieldConfig = FieldConfig(),
     progress: bool = True,
     overwrite: bool = False,
+    workers: int | None = None,
 ) -> Path:
     if len(trials_per_condition) != len(conditions):
         raise ValueError(f"{len(trials_per_condition)} counts given for {len(conditions)} conditions")
@@ -54,33 +57,20 @@ def simulate_experiment(
     if not plan:
         raise ValueError("nothing to simulate: every trial count is 0")
     children = np.random.SeedSequence(seed).spawn(len(plan))
-    samples: list[dict[str, Any]] = []
-    trials: list[dict[str, Any]] = []
-    participants: list[dict[str, Any]] = []
+    jobs = [(i, psi, child, population, field) for i, (psi, child) in enumerate(zip(plan, children))]
+    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
+    # Trials are independent and seeded one by one, so running them in parallel keeps
+    # the output identical to a serial run.
+    with ProcessPoolExecutor(workers) if workers > 1 else _Serial() as pool:
+        done = list(tqdm(pool.map(_one_trial, jobs), total=len(jobs), desc="simulated trials", disable=not progress))
+    samples, trials, participants = [], [], []
     clock = EPOCH
-    for i, (psi, child) in enumerate(tqdm(list(zip(plan, children)), desc="simulated trials", disable=not progress)):
-        rng = np.random.default_rng(child)
-        pid = f"sim-{i + 1:03d}"
-        cond = robot_config(psi)
-        trial_seed = int(child.generate_state(1)[0])
-        person = SimulatedParticipant(draw_participant(population, rng), Pose(*field.start), rng)
-        robot = make_robot(cond, field, rng)
-        result = run_phase(PhaseRun(trial_targets(trial_seed, field), field, robot, person.pose), person)
-        label = condition_label(psi)
-        for rec in result.records:
-            samples.append(
-                sample_row(rec, participant_id=pid, trial=1, condition=label, psi=psi, phase="trial",
-                           wall_time=clock + rec.tick * TICK_SECONDS)
-            )  # fmt: skip
-        n_ticks = len(result.records)
-        initial = cond.initial if isinstance(cond, ModelRobotConfig) else None
-        trials.append(
-            dict(zip(TRIAL_COLUMNS, [
-                pid, 1, label, psi, initial.c if initial else None, initial.a if initial else None, trial_seed,
-                "done", _iso(clock), _iso(clock + n_ticks * TICK_SECONDS),
-                sum("reached" in r.events for r in result.records), 0, 0, 0,
-            ]))  # fmt: skip
-        )
+    for trial_samples, trial_row, n_ticks in done:
+        pid = trial_row["participant_id"]
+        trial_samples["wall_time"] = clock + trial_samples["t"]
+        samples.append(trial_samples)
+        trial_row["started_at"], trial_row["ended_at"] = _iso(clock), _iso(clock + n_ticks * TICK_SECONDS)
+        trials.append(trial_row)
         participants.append(dict(zip(PARTICIPANT_COLUMNS, [pid, "", None, "", "simulated", _iso(clock)])))
         clock += n_ticks * TICK_SECONDS + 60.0
     meta = {
@@ -95,12 +85,48 @@ def simulate_experiment(
     }
     return write_export(
         out_dir,
-        samples=pd.DataFrame(samples),
+        samples=pd.concat(samples, ignore_index=True),
         trials=pd.DataFrame(trials, columns=list(TRIAL_COLUMNS)),
         participants=pd.DataFrame(participants, columns=list(PARTICIPANT_COLUMNS)),
         meta=meta,
         overwrite=overwrite,
     )
+
+
+def _one_trial(job: tuple[int, float | None, np.random.SeedSequence, PopulationConfig, FieldConfig]) -> tuple[pd.DataFrame, dict[str, Any], int]:
+    """One simulated participant's one trial; wall times are filled in by the caller."""
+    i, psi, child, population, field = job
+    rng = np.random.default_rng(child)
+    pid = f"sim-{i + 1:03d}"
+    cond = robot_config(psi)
+    trial_seed = int(child.generate_state(1)[0])
+    person = SimulatedParticipant(draw_participant(population, rng), Pose(*field.start), rng)
+    robot = make_robot(cond, field, rng)
+    result = run_phase(PhaseRun(trial_targets(trial_seed, field), field, robot, person.pose), person)
+    label = condition_label(psi)
+    rows = [
+        sample_row(r, participant_id=pid, trial=1, condition=label, psi=psi, phase="trial", wall_time=0.0)
+        for r in result.records
+    ]
+    initial = cond.initial if isinstance(cond, ModelRobotConfig) else None
+    trial_row = dict(zip(TRIAL_COLUMNS, [
+        pid, 1, label, psi, initial.c if initial else None, initial.a if initial else None, trial_seed,
+        "done", "", "", sum("reached" in r.events for r in result.records), 0, 0, 0,
+    ]))  # fmt: skip
+    return pd.DataFrame(rows, columns=list(SAMPLE_COLUMNS)), trial_row, len(result.records)
+
+
+class _Serial:
+    """A stand-in for a process pool with one worker: no processes to start."""
+
+    def __enter__(self) -> "_Serial":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def map(self, fn, jobs):  # type: ignore[no-untyped-def]
+        return map(fn, jobs)
 
 
 def _iso(unix: float) -> str:

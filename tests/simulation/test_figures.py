@@ -1,0 +1,47 @@
+"""`hai simulate figures`: Figs. 2, 8, 9 and simulation.json hold SPEC §3.6 by the model."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from experiments.sim_figures import make_figures
+
+CONDS = ["psi=0.001", "psi=0.005", "psi=0.01", "RW"]
+
+
+@pytest.fixture(scope="module")
+def figures(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("figs")
+    make_figures(out)
+    return out, json.loads((out / "simulation.json").read_text())
+
+
+def test_files_and_shape(figures: tuple[Path, dict]) -> None:
+    out, summary = figures
+    for name in ["fig2_behaviour.png", "fig8_reject.png", "fig9_approach.png"]:
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert (out / name).stat().st_size > 20_000
+    assert set(summary) == {"reject", "approach"}
+    assert list(summary["reject"]) == CONDS and list(summary["approach"]) == CONDS
+    for cond in CONDS:
+        assert set(summary["reject"][cond]) == {"a_void", "path_length", "robot_c_final"}
+        assert set(summary["approach"][cond]) == {"a_void", "path_length"}
+    assert summary["reject"]["RW"]["robot_c_final"] is None
+
+
+def test_rejecting_participant_curves_more_with_lower_psi(figures: tuple[Path, dict]) -> None:
+    rej = figures[1]["reject"]
+    assert rej["psi=0.001"]["a_void"] > rej["psi=0.005"]["a_void"] > rej["psi=0.01"]["a_void"]
+    # The robot with higher psi gives up sooner: its control ends lower.
+    assert rej["psi=0.001"]["robot_c_final"] > rej["psi=0.005"]["robot_c_final"] > rej["psi=0.01"]["robot_c_final"]
+
+
+def test_approaching_participant_walks_alike_with_any_model_robot_and_far_more_with_rw(figures: tuple[Path, dict]) -> None:
+    app = figures[1]["approach"]
+    model = [app[c]["path_length"] for c in CONDS[:3]]
+    assert max(model) <= 1.15 * min(model)
+    assert app["RW"]["path_length"] >= 1.5 * float(np.mean(model))
