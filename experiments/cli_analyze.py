@@ -1,0 +1,79 @@
+"""``hai analyze``: the thin command over ``experiments.analyze.run_analysis``."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from experiments.schema import InputError
+
+HELP = (
+    "Analyse an export folder as in the paper (SPEC §6).\n\n"
+    "Reads EXPORT_DIR (samples.csv, tasks.csv, trials.csv, questionnaire.csv, participants.csv, meta.json), "
+    "recomputes the tasks from samples.csv and checks them against tasks.csv, then computes a_void and movement "
+    "per trial, one-way ANOVAs with Cohen's f and Tukey HSD, a linear mixed model, and the hierarchical Bayesian "
+    "regression of a_void on the movement index (paper Eq. 8-10). Writes OUT/report.html (figures inline), "
+    "OUT/results.json, per_trial.csv, tasks_analysed.csv and figures/*.png.\n\n"
+    "--iter counts warm-up too (Stan's convention): the defaults keep 4 x 5,000 = 20,000 draws. "
+    "Bad input prints one message and exits with code 2, leaving OUT untouched."
+)
+
+
+def analyze(
+    export_dir: Annotated[Path, typer.Argument(help="Export folder to analyse.", show_default=False)],
+    out: Annotated[Path, typer.Option("--out", help="Folder for report.html, results.json and figures.", show_default=False)],
+    chains: Annotated[int, typer.Option("--chains", help="MCMC chains.")] = 4,
+    iterations: Annotated[int, typer.Option("--iter", help="Iterations per chain, warm-up included.")] = 10_000,
+    warmup: Annotated[int, typer.Option("--warmup", help="Warm-up iterations per chain (discarded).")] = 5_000,
+    seed: Annotated[int, typer.Option("--seed", help="Random seed of the sampler.")] = 1,
+    exclude_interrupted: Annotated[
+        bool, typer.Option("--exclude-interrupted", help="Leave out tasks interrupted by a pause (they are counted either way).")
+    ] = False,
+    sampler: Annotated[str, typer.Option("--sampler", help="NUTS implementation: nutpie or pymc.")] = "nutpie",
+    progress: Annotated[bool, typer.Option("--progress/--no-progress", help="Show the sampler's progress bar and stage messages (stderr).")] = True,
+) -> None:
+    from experiments.analyze import run_analysis  # heavy imports only when the command runs
+
+    try:
+        results = run_analysis(
+            export_dir, out, chains=chains, iter=iterations, warmup=warmup, seed=seed,
+            exclude_interrupted=exclude_interrupted, sampler=sampler, progress=progress,
+            log=(lambda msg: typer.echo(msg, err=True)) if progress else None,
+        )  # fmt: skip
+    except InputError as e:
+        typer.echo(f"error: {e}", err=True)
+        raise typer.Exit(code=2) from None
+    a, m = results["avoid"]["anova"], results["movement"]["anova"]
+
+    def fmt(x: float | None) -> str:
+        return "n/a" if x is None else f"{x:.2f}"
+
+    typer.echo(f"a_void:   F({a['df_between']},{a['df_within']}) = {fmt(a['F'])}, f = {fmt(a['cohens_f'])}")
+    typer.echo(f"movement: F({m['df_between']},{m['df_within']}) = {fmt(m['F'])}, f = {fmt(m['cohens_f'])}")
+    for cond, b in results["bayes"].items():
+        typer.echo(f"P(mu1 > 0 | {cond}) = {100 * b['p_mu1_positive']:.1f} %")
+    typer.echo(f"wrote {out / 'report.html'} and {out / 'results.json'} in {results['timing']['total_seconds']:.1f} s")
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``analyze`` command to the root CLI."""
+    app.command("analyze", help=HELP)(analyze)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Standalone entry (``python -m experiments.cli_analyze analyze ...``)."""
+    app = typer.Typer(no_args_is_help=True, add_completion=False)
+
+    @app.callback()
+    def _root() -> None:
+        """hai (analysis commands only)."""
+
+    register(app)
+    app(args=argv if argv is not None else sys.argv[1:])
+
+
+if __name__ == "__main__":
+    main()

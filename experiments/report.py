@@ -1,0 +1,196 @@
+"""The HTML report: one self-contained file, figures inline as base64 PNG."""
+
+from __future__ import annotations
+
+import base64
+import html
+from collections.abc import Mapping
+from typing import Any
+
+#: The paper's reported values (SPEC §6.2), by condition string.
+PAPER: dict[str, Any] = {
+    "avoid": {
+        "by_condition": {
+            "psi=0.001": {"n": 11, "mean": 0.29, "sd": 0.04},
+            "psi=0.005": {"n": 16, "mean": 0.22, "sd": 0.06},
+            "psi=0.01": {"n": 14, "mean": 0.21, "sd": 0.06},
+            "RW": {"n": 13, "mean": 0.20, "sd": 0.08},
+        },
+        "anova": {"F": 5.08, "df_between": 3, "df_within": 50, "cohens_f": 0.55, "p": "< 0.01"},
+    },
+    "movement": {
+        "by_condition": {
+            "psi=0.001": {"n": 11, "mean": 6.15, "sd": 2.23},
+            "psi=0.005": {"n": 16, "mean": 7.04, "sd": 1.73},
+            "psi=0.01": {"n": 14, "mean": 7.51, "sd": 1.55},
+            "RW": {"n": 13, "mean": 23.29, "sd": 12.24},
+        },
+        "anova": {"F": 21.13, "df_between": 3, "df_within": 50, "cohens_f": 1.13, "p": "< 0.01"},
+    },
+    "bayes": {"psi=0.001": 0.962, "psi=0.005": 0.719, "psi=0.01": 0.368, "RW": 0.769},
+}
+
+CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
+h1{font-size:1.5em}h2{font-size:1.2em;margin-top:2em;border-bottom:1px solid #ddd}
+table{border-collapse:collapse;margin:.6em 0;font-size:.9em}td,th{border:1px solid #ccc;padding:.25em .6em;text-align:right}
+th{background:#f3f3f3}td.l,th.l{text-align:left}.paper{color:#666;font-style:italic}
+img{max-width:100%;border:1px solid #eee;margin:.5em 0}.note{color:#555;font-size:.9em}code{background:#f5f5f5;padding:0 .2em}
+"""
+
+
+def _f(x: Any, digits: int = 3) -> str:
+    if x is None:
+        return "–"
+    if isinstance(x, str):
+        return html.escape(x)
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, int):
+        return str(x)
+    ax = abs(x)
+    if ax != 0 and (ax < 10 ** -digits or ax >= 1e5):
+        return f"{x:.{digits}g}"
+    return f"{x:.{digits}f}"
+
+
+def _p(x: Any) -> str:
+    if x is None:
+        return "–"
+    if isinstance(x, str):
+        return html.escape(x)
+    return "&lt; 0.001" if x < 0.001 else f"{x:.3f}"
+
+
+def _table(head: list[str], rows: list[list[str]], left: int = 1) -> str:
+    th = "".join(f'<th class="{"l" if i < left else ""}">{h}</th>' for i, h in enumerate(head))
+    body = "".join("<tr>" + "".join(f'<td class="{"l" if i < left else ""}">{c}</td>' for i, c in enumerate(r)) + "</tr>" for r in rows)
+    return f"<table><tr>{th}</tr>{body}</table>"
+
+
+def _img(png: bytes, alt: str) -> str:
+    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{base64.b64encode(png).decode("ascii")}">'
+
+
+def _measure_section(title: str, res: Mapping[str, Any], paper: Mapping[str, Any], unit: str) -> str:
+    rows = []
+    for cond, s in res["by_condition"].items():
+        p = paper["by_condition"].get(cond)
+        rows.append(
+            [html.escape(cond), _f(s["n"]), _f(s["mean"]), _f(s["sd"])]
+            + ([f'<span class="paper">{p["n"]}</span>', f'<span class="paper">{p["mean"]:.2f}</span>', f'<span class="paper">{p["sd"]:.2f}</span>'] if p else ["", "", ""])
+        )  # fmt: skip
+    a, pa = res["anova"], paper["anova"]
+    out = [f"<h2>{html.escape(title)}</h2>"]
+    out.append(_table(["condition", "n", f"mean {unit}", "SD", "paper n", "paper mean", "paper SD"], rows))
+    out.append(
+        _table(
+            ["", "F", "df", "p", "Cohen's f"],
+            [
+                ["ours", _f(a["F"], 2), f"({a['df_between']}, {a['df_within']})", _p(a["p"]), _f(a["cohens_f"], 2)],
+                ['<span class="paper">paper</span>', _f(pa["F"], 2), f"({pa['df_between']}, {pa['df_within']})", _p(pa["p"]), _f(pa["cohens_f"], 2)],
+            ],
+        )
+    )
+    if a.get("note"):
+        out.append(f'<p class="note">{html.escape(a["note"])}</p>')
+    if res["tukey"]:
+        out.append("<p>Tukey HSD, all pairs (diff = mean(b) − mean(a)):</p>")
+        out.append(
+            _table(
+                ["a", "b", "diff", "95 % CI", "p adj."],
+                [[html.escape(t["a"]), html.escape(t["b"]), _f(t["diff"]), f"[{_f(t['ci_low'])}, {_f(t['ci_high'])}]", _p(t["p_adj"])] for t in res["tukey"]],
+                left=2,
+            )
+        )  # fmt: skip
+    return "\n".join(out)
+
+
+def render(results: Mapping[str, Any], figures: Mapping[str, bytes]) -> str:
+    """The report as one HTML string. ``figures`` maps a name to PNG bytes."""
+    r = results
+    inc = r["inclusion"]
+    mc = r["mcmc"]
+    parts = [
+        "<!doctype html><html><head><meta charset='utf-8'><title>hai analyze report</title>",
+        f"<style>{CSS}</style></head><body>",
+        "<h1>Analysis report: spatial human-agent interaction with consideration ψ</h1>",
+        f"<p class='note'>Export <code>{html.escape(str(r['input']['export_dir']))}</code>, config hash "
+        f"<code>{html.escape(str(r['input']['config_hash'])[:16])}…</code>, software {html.escape(str(r['input']['software_version']))}. "
+        f"Analysis wall time {r['timing']['total_seconds']:.1f} s (Bayesian model: compilation {mc['compile_seconds']:.1f} s, "
+        f"sampling {mc['sample_seconds']:.1f} s).</p>",
+        "<h2>Data</h2>",
+        _table(
+            ["", "count"],
+            [
+                ["trials in the export (phase trial)", _f(inc["n_trials_in_export"])],
+                ["trials analysed (status done)", _f(inc["n_trials_analysed"])],
+                ["trials left out (status aborted / running)", _f(inc["n_trials_not_done"])],
+                ["tasks not reached (skipped / aborted), left out", _f(inc["n_tasks_not_reached"])],
+                ["<b>interrupted tasks (paused and resumed)</b>", _f(inc["n_tasks_interrupted"])],
+                ["&nbsp;&nbsp;of which pole tasks", _f(inc["n_pole_interrupted"])],
+                ["&nbsp;&nbsp;of which object tasks", _f(inc["n_object_interrupted"])],
+                ["interrupted tasks left out (--exclude-interrupted)", "yes" if inc["exclude_interrupted"] else "no (kept)"],
+                ["pole tasks analysed / object tasks analysed", f"{inc['n_pole_tasks']} / {inc['n_object_tasks']}"],
+            ],
+        ),
+    ]
+    if "trajectories" in figures:
+        parts.append("<h2>Example trajectories</h2>" + _img(figures["trajectories"], "example trajectories"))
+    parts.append(_measure_section("a_void of pole tasks (per-trial mean)", r["avoid"], PAPER["avoid"], ""))
+    if "avoid" in figures:
+        parts.append(_img(figures["avoid"], "a_void per condition"))
+    parts.append(_measure_section("Movement to the object (per-trial mean, metres)", r["movement"], PAPER["movement"], "[m]"))
+    if "movement" in figures:
+        parts.append(_img(figures["movement"], "movement per condition"))
+
+    parts.append("<h2>Bayesian hierarchical regression of a_void on the movement index (paper Eq. 8–10)</h2>")
+    parts.append(
+        f"<p class='note'>{mc['sampler']} NUTS, {mc['chains']} chains × {mc['iter']} iterations incl. {mc['warmup']} warm-up "
+        f"= {mc['draws']} draws kept; seed {mc['seed']}; divergences {_f(mc['divergences'])}; "
+        f"R-hat max {_f(mc['rhat_max'])}, bulk ESS min {_f(mc['ess_bulk_min'], 0)} over μ0, μ1. "
+        f"{mc['n_obs']} pole tasks from {mc['n_trials']} trials.</p>"
+    )
+    rows = []
+    for cond, s in r["bayes"].items():
+        pp = PAPER["bayes"].get(cond)
+        rows.append(
+            [
+                html.escape(cond),
+                f"{100 * s['p_mu1_positive']:.1f} %",
+                f'<span class="paper">{100 * pp:.1f} %</span>' if pp is not None else "",
+                _f(s["mu1_mean"], 4), f"[{_f(s['mu1_q10'], 4)}, {_f(s['mu1_q90'], 4)}]", f"[{_f(s['mu1_q025'], 4)}, {_f(s['mu1_q975'], 4)}]",
+                _f(s["mu0_mean"]), f"[{_f(s['mu0_q10'])}, {_f(s['mu0_q90'])}]", f"[{_f(s['mu0_q025'])}, {_f(s['mu0_q975'])}]",
+                _f(s["rhat_max"]), _f(s["ess_min"], 0),
+            ]
+        )  # fmt: skip
+    parts.append(
+        _table(["condition", "P(μ1 > 0)", "paper", "μ1 mean", "μ1 80 %", "μ1 95 %", "μ0 mean", "μ0 80 %", "μ0 95 %", "R-hat", "ESS"], rows)
+    )
+    for name, alt in (("avoid_index", "a_void against movement index"), ("posterior", "posterior intervals")):
+        if name in figures:
+            parts.append(_img(figures[name], alt))
+
+    mx = r["mixed"]
+    parts.append("<h2>Robustness: linear mixed model of per-task a_void</h2>")
+    parts.append(
+        f"<p class='note'><code>{html.escape(mx['formula'])}</code>, REML, reference {html.escape(str(mx.get('reference')))}; "
+        f"{mx['n_obs']} tasks, {mx['n_groups']} participants; converged: {_f(mx.get('converged'))}.</p>"
+    )
+    if "coefficients" in mx:
+        parts.append(
+            _table(
+                ["term", "estimate", "SE", "95 % CI", "p"],
+                [[html.escape(k), _f(c["estimate"], 4), _f(c["se"], 4), f"[{_f(c['ci_low'], 4)}, {_f(c['ci_high'], 4)}]", _p(c["p"])] for k, c in mx["coefficients"].items()],
+            )
+        )  # fmt: skip
+        parts.append(f"<p class='note'>participant variance {_f(mx['group_variance'], 5)}, residual variance {_f(mx['residual_variance'], 5)}.</p>")
+    if mx.get("error"):
+        parts.append(f"<p class='note'>Not fitted: {html.escape(mx['error'])}</p>")
+    for w in mx.get("warnings", []):
+        parts.append(f"<p class='note'>statsmodels: {html.escape(w)}</p>")
+    parts.append(
+        "<p class='note'>Paper values (Sakamoto &amp; Takeuchi) are shown in grey italics for reference; "
+        "they come from 23 human participants in VR, ours from this export.</p></body></html>"
+    )
+    return "\n".join(parts)

@@ -1,0 +1,69 @@
+"""The hierarchical model of paper Eq. 8-10 recovers values it was given."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from experiments.bayes import check_mcmc_settings, fit
+from experiments.schema import InputError
+
+TRUE_MU0 = {"psi=0.001": 0.20, "psi=0.01": 0.30, "RW": 0.25}
+TRUE_MU1 = {"psi=0.001": 0.02, "psi=0.01": 0.0, "RW": -0.02}  # rising, flat, falling
+SIGMA0, SIGMA1, SIGMA2 = 0.03, 0.004, 0.04
+POLE_TASKS = [1, 2, 4, 5, 6, 8, 9, 10]  # objects at 3 and 7 leave gaps in m
+
+
+def _planted(seed: int = 11, trials: int = 16) -> pd.DataFrame:
+    """Data drawn from Eq. 8-10 with the values above."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for cond in TRUE_MU0:
+        for i in range(trials):
+            b0 = rng.normal(TRUE_MU0[cond], SIGMA0)
+            b1 = rng.normal(TRUE_MU1[cond], SIGMA1)
+            for m in POLE_TASKS:
+                rows.append({"trial_id": f"{cond}/{i}", "condition": cond, "m": m, "a_void": rng.normal(b1 * m + b0, SIGMA2)})
+    return pd.DataFrame(rows)
+
+
+@pytest.fixture(scope="module")
+def recovered():
+    return fit(_planted(), list(TRUE_MU0), chains=4, iterations=1500, warmup=700, seed=5)
+
+
+def test_true_values_fall_inside_the_95_percent_intervals(recovered) -> None:
+    for cond in TRUE_MU0:
+        s = recovered.summary[cond]
+        assert s["mu0_q025"] < TRUE_MU0[cond] < s["mu0_q975"], cond
+        assert s["mu1_q025"] < TRUE_MU1[cond] < s["mu1_q975"], cond
+        assert s["mu1_q025"] < s["mu1_q10"] < s["mu1_mean"] < s["mu1_q90"] < s["mu1_q975"]
+
+
+def test_probability_of_a_positive_slope_follows_the_planted_sign(recovered) -> None:
+    p = {c: recovered.summary[c]["p_mu1_positive"] for c in TRUE_MU0}
+    assert p["psi=0.001"] > 0.99
+    assert 0.1 < p["psi=0.01"] < 0.9
+    assert p["RW"] < 0.01
+
+
+def test_chains_converge(recovered) -> None:
+    for s in recovered.summary.values():
+        assert s["rhat_max"] < 1.01
+        assert s["ess_min"] > 400
+    assert recovered.mcmc["draws"] == 4 * 800
+    assert recovered.mcmc["divergences"] == 0
+
+
+def test_curves_follow_the_posterior_means(recovered) -> None:
+    c = recovered.curves["psi=0.001"]
+    s = recovered.summary["psi=0.001"]
+    assert c["mean"][0] == pytest.approx(s["mu0_mean"] + s["mu1_mean"], rel=1e-9)
+    assert np.all(c["pred_low"] < c["low"]) and np.all(c["high"] < c["pred_high"])
+
+
+@pytest.mark.parametrize(("chains", "it", "warmup", "msg"), [(4, 1000, 1000, "must be smaller than --iter"), (0, 10, 5, "--chains"), (4, 10, 0, "--warmup")])
+def test_bad_mcmc_settings_are_input_errors(chains: int, it: int, warmup: int, msg: str) -> None:
+    with pytest.raises(InputError, match=msg):
+        check_mcmc_settings(chains, it, warmup)

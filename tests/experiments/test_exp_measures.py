@@ -1,0 +1,97 @@
+"""a_void and path length (SPEC §6.1) on walks whose values are known by hand."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from experiments.measures import a_void, frame_abs_sin, path_length, per_trial
+
+
+def test_straight_walk_to_the_pole_gives_zero() -> None:
+    x = np.linspace(0.0, 6.0, 101)
+    y = 0.5 * x  # straight line through the pole at (7, 3.5)
+    assert a_void(x, y, np.full_like(x, 7.0), np.full_like(x, 3.5)) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_walk_at_right_angles_to_the_target_gives_one() -> None:
+    # Walk along +y while the target sits 5 m along +x of every frame's start position
+    # (the target is taken at the frame start), so every frame is exactly perpendicular.
+    y = np.arange(0.0, 3.0, 0.06)
+    x = np.zeros_like(y)
+    assert a_void(x, y, x + 5.0, y) == pytest.approx(1.0, abs=1e-12)
+
+
+def test_zig_zag_with_a_moving_target_gives_its_known_value() -> None:
+    # Moves (1,1), (1,-1), (2,0) with the target always straight along +x:
+    # |sin| = 1/sqrt2, 1/sqrt2, 0  ->  mean sqrt2 / 3.
+    x = np.array([0.0, 1.0, 2.0, 4.0])
+    y = np.array([0.0, 1.0, 0.0, 0.0])
+    assert a_void(x, y, x + 10.0, y) == pytest.approx(math.sqrt(2) / 3, abs=1e-12)
+
+
+def test_zig_zag_to_a_fixed_pole_gives_its_known_value() -> None:
+    # Pole at (4, 0). Frame 1: move (1,1), to pole (4,0): |cross| = 4, |m| |u| = sqrt2 * 4 -> 1/sqrt2.
+    # Frame 2: from (1,1) move (1,-1), to pole (3,-1): |1*-1 - (-1)*3| = 2, sqrt2 * sqrt10 -> 1/sqrt5.
+    # Frame 3: from (2,0) move (1,1), to pole (2,0): |1*0 - 1*2| = 2, sqrt2 * 2 -> 1/sqrt2.
+    x = np.array([0.0, 1.0, 2.0, 3.0])
+    y = np.array([0.0, 1.0, 0.0, 1.0])
+    want = (2 / math.sqrt(2) + 1 / math.sqrt(5)) / 3
+    assert a_void(x, y, np.full(4, 4.0), np.zeros(4)) == pytest.approx(want, abs=1e-12)
+
+
+def test_frames_without_movement_are_skipped() -> None:
+    # The right-angle walk again, with standing still and sub-millimetre jitter in between:
+    # skipped frames must not pull the mean towards 0.
+    y = np.array([0.0, 0.06, 0.06, 0.06 + 4e-4, 0.12, 0.12, 0.18])
+    x = np.zeros_like(y)
+    s = frame_abs_sin(x, y, x + 5.0, y)
+    assert np.isnan(s[[1, 2, 4]]).all()
+    assert a_void(x, y, x + 5.0, y) == pytest.approx(1.0, abs=1e-12)
+
+
+def test_a_task_that_never_moves_has_no_a_void() -> None:
+    z = np.zeros(5)
+    assert math.isnan(a_void(z, z, z + 3.0, z))
+
+
+def test_the_frame_across_a_pause_is_skipped() -> None:
+    # Straight walk along +x to a pole far along +x, except one frame (the jump at a pause)
+    # which is at right angles; masked out it leaves a_void 0.
+    x = np.array([0.0, 0.06, 0.06, 0.12])
+    y = np.array([0.0, 0.0, 1.0, 1.0])
+    tx, ty = x + 10.0, y
+    assert a_void(x, y, tx, ty) == pytest.approx(1 / 3)
+    assert a_void(x, y, tx, ty, valid_mask=[True, False, True]) == pytest.approx(0.0, abs=1e-12)
+    assert path_length(x, y, valid_mask=[True, False, True]) == pytest.approx(0.12)
+
+
+def test_path_length_sums_step_lengths() -> None:
+    assert path_length([0.0, 3.0, 3.0], [0.0, 4.0, 0.0]) == pytest.approx(9.0)
+    assert path_length([1.0], [2.0]) == 0.0
+
+
+def test_valid_mask_must_have_one_entry_per_frame() -> None:
+    with pytest.raises(ValueError, match="one entry per frame"):
+        a_void([0, 1, 2], [0, 0, 0], [5, 5, 5], [0, 0, 0], valid_mask=[True])
+
+
+def test_per_trial_means_pole_a_void_and_object_movement_of_trial_rows_only() -> None:
+    rows = [
+        ("P1", 1, "psi=0.01", 0.01, "trial", 1, "pole:3", 3.0, 0.2),
+        ("P1", 1, "psi=0.01", 0.01, "trial", 2, "object", 5.0, np.nan),
+        ("P1", 1, "psi=0.01", 0.01, "trial", 3, "pole:0", 4.0, 0.4),
+        ("P1", 1, "psi=0.01", 0.01, "trial", 4, "object", 7.0, np.nan),
+        ("P1", 0, "", np.nan, "practice", 1, "pole:0", 9.0, 0.9),
+        ("P2", 1, "RW", np.nan, "trial", 1, "pole:3", 3.0, 0.1),
+    ]
+    tasks = pd.DataFrame(rows, columns=["participant_id", "trial", "condition", "psi", "phase", "task", "target", "path_length", "a_void"])
+    pt = per_trial(tasks).set_index(["participant_id", "trial"])
+    assert list(pt.index) == [("P1", 1), ("P2", 1)]
+    assert pt.loc[("P1", 1), "a_void"] == pytest.approx(0.3)
+    assert pt.loc[("P1", 1), "movement"] == pytest.approx(6.0)
+    assert pt.loc[("P1", 1), "n_pole"] == 2 and pt.loc[("P1", 1), "n_object"] == 2
+    assert math.isnan(pt.loc[("P2", 1), "movement"])

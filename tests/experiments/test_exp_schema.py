@@ -1,0 +1,84 @@
+"""Condition strings, the event vocabulary and the config hash (SPEC §5)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from experiments.schema import (
+    PARTICIPANT_COLUMNS,
+    QUESTIONNAIRE_COLUMNS,
+    SAMPLE_COLUMNS,
+    TASK_COLUMNS,
+    TRIAL_COLUMNS,
+    condition_label,
+    config_hash,
+    format_keys,
+    join_events,
+    parse_condition,
+    sort_conditions,
+    split_events,
+)
+
+
+def test_columns_are_in_spec_order() -> None:
+    assert SAMPLE_COLUMNS[:4] == ("participant_id", "trial", "condition", "psi")
+    assert SAMPLE_COLUMNS[-2:] == ("keys", "event") and len(SAMPLE_COLUMNS) == 25
+    assert TASK_COLUMNS[-3:] == ("path_length", "a_void", "interrupted") and len(TASK_COLUMNS) == 13
+    assert TRIAL_COLUMNS[-4:] == ("n_tasks_done", "n_pauses", "n_focus_lost", "missed_ticks") and len(TRIAL_COLUMNS) == 14
+    assert QUESTIONNAIRE_COLUMNS == ("participant_id", "trial", "condition", "item", "answer")
+    assert PARTICIPANT_COLUMNS == ("participant_id", "external_id", "age", "gender", "note", "created_at")
+
+
+@pytest.mark.parametrize(
+    ("psi", "label"),
+    [(0.001, "psi=0.001"), (0.005, "psi=0.005"), (0.01, "psi=0.01"), (np.float64(0.01), "psi=0.01"), (-0.01, "psi=-0.01"),
+     (1e-05, "psi=1e-05"), (None, "RW"), (float("nan"), "RW")],
+)  # fmt: skip
+def test_condition_label(psi: float | None, label: str) -> None:
+    assert condition_label(psi) == label
+
+
+@pytest.mark.parametrize("bad", ["psi=abc", "fast", "psi=", "psi=nan", "psi=inf", "rw", " RW", "psi = 0.1", "psi=0.1x", ""])
+def test_parse_condition_rejects_anything_but_rw_and_psi_number(bad: str) -> None:
+    with pytest.raises(ValueError, match="expected 'RW' or 'psi=<number>'"):
+        parse_condition(bad)
+
+
+def test_parse_condition_accepts_rw_and_numbers() -> None:
+    assert parse_condition("RW") is None
+    assert parse_condition("psi=0.005") == 0.005
+    assert parse_condition("psi=-1e-3") == -0.001
+
+
+@given(st.floats(allow_nan=False, allow_infinity=False))
+def test_condition_label_round_trips(psi: float) -> None:
+    assert parse_condition(condition_label(psi)) == psi
+
+
+def test_conditions_sort_by_psi_then_rw() -> None:
+    assert sort_conditions(["RW", "psi=0.01", "psi=0.001", "psi=0.005", "RW"]) == ["psi=0.001", "psi=0.005", "psi=0.01", "RW"]
+
+
+def test_events_and_keys() -> None:
+    assert join_events(["resumed", "task_start", "resumed"]) == "resumed;task_start"
+    assert split_events("paused;focus_lost") == ("paused", "focus_lost")
+    assert split_events("") == ()
+    with pytest.raises(ValueError, match="unknown event"):
+        join_events(["jumped"])
+    assert format_keys({"D", "ArrowUp"}) == "WD"
+    assert format_keys([]) == ""
+
+
+def test_config_hash_is_canonical() -> None:
+    a = {"field": {"w": 16.0, "h": 12.0}, "poles": [[-7, 0]], "psi": np.float64(0.01)}
+    b = {"psi": 0.01, "poles": ((-7, 0),), "field": {"h": 12.0, "w": 16.0}}
+    assert config_hash(a) == config_hash(b)
+    assert len(config_hash(a)) == 64
+    assert config_hash(a) != config_hash({**b, "psi": 0.005})
+    with pytest.raises(ValueError):
+        config_hash({"x": math.nan})
