@@ -1,0 +1,220 @@
+"""Server settings: one pydantic-settings model, overridable by env (HAI_...) and a config file.
+
+Precedence, highest first: values passed in code (the CLI's options), environment
+variables (``HAI_PORT=8001``, nested with ``__``: ``HAI_FIELD__WALK_SPEED=1.0``), the
+config file named by ``HAI_CONFIG`` (``.json`` or ``.toml``), the defaults below.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import secrets
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, SecretStr, field_validator
+from pydantic_settings import (
+    BaseSettings,
+    JsonConfigSettingsSource,
+    PydanticBaseSettingsSource,
+    SettingsConfigDict,
+    TomlConfigSettingsSource,
+)
+
+from app.schemas import Condition, QuestionnaireConfig
+from model.params import (
+    DT,
+    Behaviour,
+    EstimatorConfig,
+    FieldConfig,
+    ModelRobotConfig,
+    RandomWalkerConfig,
+    State,
+)
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+DEFAULT_QUESTIONNAIRE = PACKAGE_DIR / "questionnaire_default.json"
+DB_FILE = "hai.sqlite3"
+ADMIN_TOKEN_FILE = "admin_token"
+
+
+class RobotSettings(BaseModel):
+    """Everything about the robots except what a condition sets (psi, initial state)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    behaviour: Behaviour = Behaviour()
+    observed: Behaviour = Field(default_factory=lambda: ModelRobotConfig(psi=0.0).observed)
+    estimator: EstimatorConfig = EstimatorConfig()
+    reset_each_task: bool = True
+    random_walker: RandomWalkerConfig = RandomWalkerConfig()
+
+    def config_for(self, condition: Condition) -> ModelRobotConfig | RandomWalkerConfig:
+        if condition.kind == "rw":
+            return self.random_walker
+        assert condition.psi is not None
+        return ModelRobotConfig(
+            psi=condition.psi,
+            initial=State(c=condition.c0, a=condition.a0),
+            behaviour=self.behaviour,
+            observed=self.observed,
+            estimator=self.estimator,
+            reset_each_task=self.reset_each_task,
+        )
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(
+        env_prefix="HAI_",
+        env_nested_delimiter="__",
+        extra="forbid",
+        frozen=True,
+        validate_default=True,
+    )
+
+    data: Path = Field(Path("data"), description="the data folder: database, generated admin token")
+    database_url: str | None = Field(None, description="default: sqlite:///<data>/hai.sqlite3 (SQLite only)")
+    host: str = "127.0.0.1"
+    port: int = Field(8000, ge=0, le=65535)
+    viser_port: int = Field(8080, ge=0, le=65535, description="viser listens on 127.0.0.1 only; 0 = any free port")
+    base_url: str | None = Field(None, description="what participant links start with; default http://host:port")
+    admin_token: SecretStr | None = Field(None, description="HAI_ADMIN_TOKEN; unset: generated once into the data folder")
+
+    field: FieldConfig = FieldConfig()
+    robot: RobotSettings = RobotSettings()
+    familiarization_walks: int = Field(4, ge=1, le=50)
+    practice_walks: int = Field(4, ge=1, le=50)
+    questionnaire_file: Path = DEFAULT_QUESTIONNAIRE
+
+    event_loop: Literal["asyncio", "uvloop"] = Field("asyncio", description="uvicorn's event loop implementation")
+    view_hz: float = Field(30.0, ge=20.0, le=120.0, description="camera updates per second (the model ticks at 20 Hz)")
+    commit_interval: float = Field(0.25, gt=0.0, le=0.5, description="s between sample commits (crash loss window)")
+    trail_seconds: float = Field(60.0, gt=0, le=600)
+    second_tab: Literal["takeover", "refuse"] = "takeover"
+    ws_max_message_bytes: int = Field(2048, ge=256, le=65536, description="key websocket: larger messages are dropped")
+    ws_rate_per_s: float = Field(120.0, gt=0, description="key websocket: sustained messages per second")
+    ws_burst: int = Field(240, ge=1)
+    viser_max_message_bytes: int = Field(256 * 1024, ge=4096, description="browser -> viser through the proxy")
+    viser_rate_per_s: float = Field(200.0, gt=0)
+
+    @field_validator("base_url")
+    @classmethod
+    def _http_url(cls, v: str | None) -> str | None:
+        if v is not None and not (v.startswith("http://") or v.startswith("https://")):
+            raise ValueError("base_url must start with http:// or https://")
+        return v.rstrip("/") if v else v
+
+    @field_validator("database_url")
+    @classmethod
+    def _sqlite_only(cls, v: str | None) -> str | None:
+        if v is not None and not v.startswith("sqlite:///"):
+            raise ValueError("only sqlite:///PATH database URLs are supported")
+        return v
+
+    @classmethod
+    def settings_customise_sources(
+        cls,
+        settings_cls: type[BaseSettings],
+        init_settings: PydanticBaseSettingsSource,
+        env_settings: PydanticBaseSettingsSource,
+        dotenv_settings: PydanticBaseSettingsSource,
+        file_secret_settings: PydanticBaseSettingsSource,
+    ) -> tuple[PydanticBaseSettingsSource, ...]:
+        sources: list[PydanticBaseSettingsSource] = [init_settings, env_settings]
+        path = os.environ.get("HAI_CONFIG")
+        if path:
+            p = Path(path)
+            if not p.is_file():
+                raise ValueError(f"HAI_CONFIG={path}: no such file")
+            if p.suffix.lower() == ".toml":
+                sources.append(TomlConfigSettingsSource(settings_cls, toml_file=p))
+            elif p.suffix.lower() == ".json":
+                sources.append(JsonConfigSettingsSource(settings_cls, json_file=p))
+            else:
+                raise ValueError(f"HAI_CONFIG={path}: use a .json or .toml file")
+        return tuple(sources)
+
+    # --- derived ---------------------------------------------------------------------
+
+    @property
+    def db_url(self) -> str:
+        return self.database_url or f"sqlite:///{(self.data / DB_FILE).as_posix()}"
+
+    @property
+    def db_path(self) -> Path:
+        return Path(self.db_url.removeprefix("sqlite:///"))
+
+    @property
+    def public_base_url(self) -> str:
+        if self.base_url:
+            return self.base_url
+        host = "127.0.0.1" if self.host in ("0.0.0.0", "") else self.host
+        host = f"[{host}]" if ":" in host else host
+        return f"http://{host}:{self.port}"
+
+    def questionnaire(self) -> QuestionnaireConfig:
+        try:
+            raw = json.loads(self.questionnaire_file.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as e:
+            raise ValueError(f"questionnaire file {self.questionnaire_file}: {e}") from None
+        return QuestionnaireConfig.model_validate(raw)
+
+    def experiment_config(self) -> dict[str, Any]:
+        """The whole configuration that shapes the data (meta.json): no ports, paths or secrets."""
+        f = self.field
+        return {
+            "dt": DT,
+            "field": {
+                **f.model_dump(mode="json", exclude={"poles"}),
+                "poles": {str(k): list(v) for k, v in sorted(f.poles.items())},
+                "eye_height": 1.6,
+                "horizontal_fov_deg": 90.0,
+            },
+            "robot": self.robot.model_dump(mode="json"),
+            "familiarization_walks": self.familiarization_walks,
+            "practice_walks": self.practice_walks,
+            "trial_tasks": 10,
+            "trial_objects": 2,
+            "questionnaire": self.questionnaire().model_dump(mode="json"),
+            "rotation": [c.spec() for c in _rotation_conditions()],
+        }
+
+
+def _rotation_conditions() -> tuple[Condition, ...]:
+    from app.schemas import PAPER_CONDITIONS
+
+    return PAPER_CONDITIONS
+
+
+@dataclass(frozen=True)
+class AdminToken:
+    value: str
+    source: Literal["env", "file", "generated"]
+
+
+def resolve_admin_token(settings: Settings) -> AdminToken:
+    """HAI_ADMIN_TOKEN if set; else the token kept in the data folder, generated once (0600)."""
+    if settings.admin_token is not None and settings.admin_token.get_secret_value():
+        return AdminToken(settings.admin_token.get_secret_value(), "env")
+    path = settings.data / ADMIN_TOKEN_FILE
+    settings.data.mkdir(parents=True, exist_ok=True)
+    try:
+        # O_EXCL: two processes starting at once agree on one token.
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    except FileExistsError:
+        value = path.read_text(encoding="ascii").strip()
+        if len(value) < 22:
+            raise ValueError(f"{path} holds no usable token; delete it to have one generated") from None
+        return AdminToken(value, "file")
+    value = secrets.token_urlsafe(32)
+    with os.fdopen(fd, "w", encoding="ascii") as fh:
+        fh.write(value + "\n")
+    return AdminToken(value, "generated")
+
+
+def horizontal_to_vertical_fov(h_fov: float, aspect: float) -> float:
+    """viser's camera fov is vertical; SPEC §4 fixes the horizontal one."""
+    return 2.0 * math.atan(math.tan(h_fov / 2.0) / max(aspect, 1e-6))

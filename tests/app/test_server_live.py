@@ -1,0 +1,299 @@
+"""The running server over HTTP and websockets (no browser): access, robustness, flow."""
+
+from __future__ import annotations
+
+import time
+
+import httpx
+import numpy as np
+import pytest
+from websockets.exceptions import ConnectionClosed, InvalidStatus
+from websockets.sync.client import connect
+
+from hai_server import ServerProcess, assert_every_tick_logged
+from hai_wsclient import KeyClient
+
+
+def _count(server: ServerProcess, pid: str) -> int:
+    return int(server.query("SELECT count(*) FROM samples WHERE participant_id = ?", (pid,))[0][0])
+
+
+def _wait_rows(server: ServerProcess, pid: str, n: int, timeout: float = 10.0) -> int:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        c = _count(server, pid)
+        if c >= n:
+            return c
+        time.sleep(0.1)
+    raise AssertionError(f"{pid}: only {_count(server, pid)} rows after {timeout} s, wanted {n}")
+
+
+def test_unknown_token_is_a_bare_404(server: ServerProcess) -> None:
+    p = server.add_participant("http-known")
+    for path in ("/p/AAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAA", "/p/" + p.token[:-1] + ("x" if p.token[-1] != "x" else "y"), "/p/x", "/p/AAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAA/questionnaire/1"):
+        r = httpx.get(server.base_url + path)
+        assert r.status_code == 404, path
+        assert r.text == "Not found"  # nothing about any participant
+    r = httpx.post(server.base_url + "/p/AAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAA/questionnaire/1", data={"safety": "3"})
+    assert r.status_code == 404 and r.text == "Not found"
+    ok = httpx.get(server.base_url + p.path, headers={"Accept-Encoding": "gzip"})
+    assert ok.status_code == 200
+    assert ok.headers["content-encoding"] == "gzip"
+    assert "/static/participant.js" in ok.text and "<title>Experiment</title>" in ok.text
+
+
+def test_websockets_without_a_valid_token_are_refused(server: ServerProcess) -> None:
+    bad = "AAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAA"
+    for url in (
+        f"{server.ws_url}/p/{bad}/viser",
+        f"{server.ws_url}/p/{bad}/ws",
+        f"{server.ws_url}/viser",
+        f"{server.ws_url}/viser?token=wrong-token",
+    ):
+        with pytest.raises(InvalidStatus) as e:
+            connect(url, subprotocols=["viser-v1.1.1"], open_timeout=5)  # type: ignore[list-item]
+        assert e.value.response.status_code == 403, url
+    # viser itself is not reachable from outside loopback, and through us only with a token.
+    p = server.add_participant("ws-ok")
+    with connect(f"{server.ws_url}{p.path}/viser", subprotocols=["viser-v1.1.1"], open_timeout=5) as ws:  # type: ignore[list-item]
+        assert ws.subprotocol == "viser-v1.1.1"
+        assert ws.recv(timeout=5)  # viser's first messages come through the proxy
+    with connect(f"{server.ws_url}/viser?token={server.admin_token}", subprotocols=["viser-v1.1.1"], open_timeout=5) as ws:  # type: ignore[list-item]
+        assert ws.recv(timeout=5)
+
+
+def test_new_participants_work_without_a_restart_and_list_shows_them(server: ServerProcess) -> None:
+    p = server.add_participant("late-1", "--conditions", "psi=0.005,RW", "--seed", "7")
+    assert httpx.get(p.link).status_code == 200
+    out = server.cli("participant", "list", "--data", str(server.data_dir)).stdout
+    line = next(x for x in out.splitlines() if x.startswith("late-1 "))
+    assert "psi=0.005,RW" in line and p.link in line
+    bad = server.cli("participant", "add", "late-1", "--data", str(server.data_dir), check=False)
+    assert bad.returncode == 2 and "already exists" in bad.stderr
+    bad = server.cli("participant", "add", "bad id!", "--data", str(server.data_dir), check=False)
+    assert bad.returncode == 2 and "id" in bad.stderr
+    bad = server.cli("participant", "add", "x2", "--conditions", "psi=abc", "--data", str(server.data_dir), check=False)
+    assert bad.returncode == 2 and "bad condition" in bad.stderr
+
+
+def test_malformed_messages_are_ignored_counted_and_ticks_go_on(server: ServerProcess) -> None:
+    p = server.add_participant("malformed", "--no-practice")
+    with KeyClient(server.ws_url, p.path) as c:
+        c.wait_for(type="screen", screen="instructions")
+        c.start()
+        c.wait_for(type="screen", screen="running")
+        n0 = _wait_rows(server, p.id, 5)
+        bad: list[str | bytes] = [
+            "not json",
+            '{"type": "keys", "keys": "XYZ", "t": 1, "now": 1}',
+            '{"type": "face", "yaw": 99}',
+            '{"type": "nope"}',
+            b"\x00\x01binary",
+            '{"type": "keys", "keys": "W", "t": 1, "now": 1, "extra": 1}',
+            "x" * 5000,
+        ]
+        for m in bad:
+            c.send(m)
+        time.sleep(0.3)
+        c.send("still not json")
+        err = c.wait_for(type="error", malformed=len(bad) + 1)
+        assert "malformed" in err["reason"]
+        # The connection is still open and the loop keeps ticking: 20 rows a second.
+        c.keys("")
+        time.sleep(1.5)
+        n1 = _count(server, p.id)
+        assert n1 - n0 >= 25
+    time.sleep(0.4)
+    rows = server.samples(p.id)
+    ticks = np.array([r["tick"] for r in rows])
+    assert_every_tick_logged(ticks, np.array([r["wall_time"] for r in rows]), server.live(p.id)["missed_ticks"])
+
+
+def test_rate_limit_drops_floods_but_keeps_the_connection(server: ServerProcess) -> None:
+    p = server.add_participant("flood")
+    with KeyClient(server.ws_url, p.path) as c:
+        c.wait_for(type="screen", screen="instructions")
+        for i in range(1500):
+            c.send({"type": "face", "yaw": 0.0001 * (i % 100)})
+        err = c.wait_for(type="error", timeout=10)
+        assert err["reason"] == "rate limit exceeded"
+        time.sleep(1.0)
+        c.send({"type": "ping", "now": 1.0})
+        assert c.wait_for(type="pong")["now"] == 1.0
+
+
+def test_second_tab_takes_over_and_the_pause_is_logged(server: ServerProcess) -> None:
+    p = server.add_participant("two-tabs", "--no-familiarization", "--no-practice", "--conditions", "psi=0.01")
+    a = KeyClient(server.ws_url, p.path)
+    a.wait_for(type="screen", screen="instructions")
+    a.start()
+    a.wait_for(type="screen", screen="running")
+    a.keys("W")
+    _wait_rows(server, p.id, 20)
+    b = KeyClient(server.ws_url, p.path)
+    gone = a.wait_for(type="screen", screen="takeover")
+    assert "another tab" in " ".join(gone["lines"])
+    with pytest.raises(ConnectionClosed) as closed:
+        a.recv(timeout=5)
+    assert closed.value.rcvd is not None and closed.value.rcvd.code == 4001
+    b.wait_for(type="screen", screen="paused", timeout=5)
+    time.sleep(0.5)  # the rows up to the pause are committed within 0.25 s
+    n_paused = _count(server, p.id)
+    time.sleep(0.8)
+    assert _count(server, p.id) == n_paused, "rows were logged while paused"
+    b.start()
+    b.wait_for(type="screen", screen="running")
+    _wait_rows(server, p.id, n_paused + 10)
+    b.close()
+    time.sleep(0.5)
+    rows = server.samples(p.id)
+    events = [(r["tick"], r["event"]) for r in rows if r["event"]]
+    paused = [t for t, e in events if "paused" in e]
+    resumed = [t for t, e in events if "resumed" in e]
+    assert len(paused) == 2 and len(resumed) == 1  # the takeover, then closing tab b
+    assert resumed[0] == paused[0] + 1  # tick does not advance while paused
+    gap = rows[resumed[0]]["wall_time"] - rows[paused[0]]["wall_time"]
+    assert gap >= 0.6  # wall_time shows the pause
+    # The robot restarts from home: the resumed row shows it one tick's step (<= 0.8 m/s) from there.
+    r = rows[resumed[0]]
+    assert (r["rx"] ** 2 + r["ry"] ** 2) ** 0.5 <= 0.8 * 0.05 + 1e-9
+    # The participant went on from where they were.
+    assert abs(r["px"] - rows[paused[0]]["px"]) < 1e-9
+
+
+def test_questionnaire_once_only_and_the_flow_to_the_end(server: ServerProcess) -> None:
+    p = server.add_participant("quest", "--no-familiarization", "--no-practice", "--conditions", "RW")
+    auth = {"Authorization": f"Bearer {server.admin_token}"}
+    with KeyClient(server.ws_url, p.path) as c:
+        c.wait_for(type="screen", screen="instructions")
+        c.start()
+        c.wait_for(type="screen", screen="running")
+        _wait_rows(server, p.id, 10)
+        r = httpx.post(f"{server.base_url}/admin/api/participants/{p.id}/abort-trial", headers=auth)
+        assert r.status_code == 200 and r.json()["aborted"] is True
+        q = c.wait_for(type="screen", screen="questionnaire")
+    assert q["url"] == f"{p.path}/questionnaire/1"
+    # The page now redirects to the questionnaire.
+    r = httpx.get(p.link, follow_redirects=False)
+    assert r.status_code == 303 and r.headers["location"] == q["url"]
+    form = httpx.get(server.base_url + q["url"])
+    assert form.status_code == 200 and "The robot got in my way." in form.text
+    # Incomplete: refused with a message, nothing stored.
+    r = httpx.post(server.base_url + q["url"], data={"safety": "5"})
+    assert r.status_code == 400 and "please answer" in r.text
+    assert server.query("SELECT count(*) FROM questionnaire_answers WHERE participant_id = ?", (p.id,))[0][0] == 0
+    answers = {"safety": "5", "likeability": "6", "in_my_way": "2", "understood_me": "4", "comments": "calm robot"}
+    r = httpx.post(server.base_url + q["url"], data=answers, follow_redirects=False)
+    assert r.status_code == 303
+    # A repeated (late) submission changes nothing.
+    r = httpx.post(server.base_url + q["url"], data={**answers, "safety": "1"})
+    assert r.status_code == 409
+    rows = server.query("SELECT item, answer, condition FROM questionnaire_answers WHERE participant_id = ? ORDER BY item", (p.id,))
+    assert {r["item"]: r["answer"] for r in rows}["safety"] == "5"
+    assert {r["condition"] for r in rows} == {"RW"}
+    end = httpx.get(p.link)
+    assert end.status_code == 200 and "Thank you" in end.text
+    status = server.query("SELECT status FROM phases WHERE participant_id = ? AND phase = 'trial'", (p.id,))[0][0]
+    assert status == "aborted"
+
+
+def test_export_while_serving_has_the_spec_columns(server: ServerProcess, tmp_path) -> None:
+    from experiments.export import read_export
+    from experiments.schema import FILE_COLUMNS
+
+    p = server.add_participant("exp-1", "--no-familiarization", "--no-practice", "--conditions", "psi=0.001")
+    with KeyClient(server.ws_url, p.path) as c:
+        c.wait_for(type="screen", screen="instructions")
+        c.start()
+        c.keys("W")
+        _wait_rows(server, p.id, 30)
+    out = tmp_path / "export"
+    server.cli("export", "--out", str(out), "--data", str(server.data_dir))
+    for name, cols in FILE_COLUMNS.items():
+        header = (out / name).read_text().splitlines()[0].split(",")
+        assert header[: len(cols)] == list(cols), name
+    ex = read_export(out, require_trials=False)
+    mine = ex.samples[ex.samples["participant_id"] == p.id]
+    assert (mine["condition"] == "psi=0.001").all() and (mine["psi"] == 0.001).all()
+    tr = ex.trials[ex.trials["participant_id"] == p.id].iloc[0]
+    assert tr["status"] == "running" and tr["condition"] == "psi=0.001" and tr["robot_c0"] == 0.5
+    assert ex.meta.config["field"]["poles"]["4"] == [7.0, 0.0]
+    assert ex.meta.hash_matches()
+    again = server.cli("export", "--out", str(out), "--data", str(server.data_dir), check=False)
+    assert again.returncode == 2 and "not empty" in again.stderr
+
+
+def test_face_yaw_is_logged_in_the_world_frame(server: ServerProcess) -> None:
+    import math
+
+    p = server.add_participant("face", "--no-practice")
+    with KeyClient(server.ws_url, p.path) as c:
+        c.wait_for(type="screen", screen="instructions")
+        c.start()
+        c.wait_for(type="screen", screen="running")
+        c.send({"type": "face", "yaw": 1.2})
+        c.keys("A")
+        time.sleep(0.5)
+        c.keys("")
+        time.sleep(0.4)
+    time.sleep(0.6)
+    rows = server.samples(p.id)
+    last = rows[-1]
+    assert last["p_yaw"] > 0.5
+    assert last["p_face_yaw"] == pytest.approx(math.remainder(last["p_yaw"] + 1.2, 2 * math.pi))
+    assert rows[0]["p_face_yaw"] == pytest.approx(rows[0]["p_yaw"])
+
+
+def test_viser_listens_on_loopback_only(server: ServerProcess) -> None:
+    listening = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = open(table).read().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            local, state = line.split()[1], line.split()[3]
+            addr, port = local.rsplit(":", 1)
+            if state == "0A" and int(port, 16) == server.viser_port:  # LISTEN
+                listening.add(addr)
+    assert listening, f"nothing listens on viser's port {server.viser_port}"
+    assert listening <= {"0100007F", "00000000000000000000000001000000"}, listening  # 127.0.0.1 / ::1
+
+
+def test_second_tab_can_be_refused_instead(start_server) -> None:
+    srv = start_server(env={"HAI_SECOND_TAB": "refuse"})
+    p = srv.add_participant("refuse-1", "--no-practice")
+    with KeyClient(srv.ws_url, p.path) as a:
+        a.wait_for(type="screen", screen="instructions")
+        a.start()
+        a.wait_for(type="screen", screen="running")
+        b = KeyClient(srv.ws_url, p.path)
+        m = b.wait_for(type="screen", screen="refused")
+        assert "already open" in " ".join(m["lines"])
+        with pytest.raises(ConnectionClosed) as closed:
+            b.recv(timeout=5)
+        assert closed.value.rcvd is not None and closed.value.rcvd.code == 4002
+        # The first tab is untouched: still running, no pause logged.
+        n0 = _wait_rows(srv, p.id, 10)
+        _wait_rows(srv, p.id, n0 + 10)
+        assert not any("paused" in r["event"] for r in srv.samples(p.id))
+
+
+def test_withdrawal_mid_trial_stops_the_session_and_leaves_no_row(server: ServerProcess) -> None:
+    p = server.add_participant("withdraw-1", "--no-familiarization", "--no-practice", "--conditions", "psi=0.01")
+    auth = {"Authorization": f"Bearer {server.admin_token}"}
+    with KeyClient(server.ws_url, p.path) as c:
+        c.wait_for(type="screen", screen="instructions")
+        c.start()
+        c.keys("W")
+        _wait_rows(server, p.id, 20)
+        r = httpx.delete(f"{server.base_url}/admin/api/participants/{p.id}", params={"confirm": p.id}, headers=auth)
+        assert r.status_code == 200, r.text
+        c.wait_for(type="screen", screen="end")
+        with pytest.raises(ConnectionClosed):
+            c.recv(timeout=5)
+    time.sleep(0.8)  # longer than a commit interval: no straggler rows come back
+    for table in ("samples", "participants", "phases", "progress", "questionnaire_answers"):
+        col = "id" if table == "participants" else "participant_id"
+        assert server.query(f"SELECT count(*) FROM {table} WHERE {col} = ?", (p.id,))[0][0] == 0, table
+    assert httpx.get(p.link).status_code == 404
