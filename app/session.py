@@ -16,10 +16,9 @@ import numpy as np
 from app.schemas import Condition, ParticipantRecord, PhaseRecord
 from app.settings import Settings
 from app.storage import derive_seed, split_step
-from experiments.schema import join_events
+from experiments import records
 from model.field import move_avatar
 from model.geometry import Pose, wrap
-from model.params import DT
 from model.simulation import make_robot
 from model.trial import PhaseRun, TickRecord
 
@@ -132,7 +131,6 @@ class PhaseState:
     condition: Condition | None
     started: bool = False  # the first row was logged (or the phase resumes after a crash)
     resume_pending: bool = False  # the next row carries `resumed`
-    continues_task: bool = False  # restored mid-task: the next row is no task_start
 
 
 def make_phase(settings: Settings, participant: ParticipantRecord, phase: PhaseRecord, resumes: int = 0) -> PhaseState:
@@ -155,17 +153,15 @@ def restore_phase(state: PhaseState, last: dict[str, Any] | None) -> None:
     """After a server restart: continue at the last committed row (SPEC §5 pause semantics)."""
     if last is None:
         return
-    run = state.run
-    done_events = {"reached", "skipped"}
     events = set((last.get("event") or "").split(";"))
-    finished = bool(events & done_events)
-    run.task_index = int(last["task"]) - (0 if finished else 1)
-    run.tick = int(last["tick"]) + 1
-    run.participant = Pose(float(last["px"]), float(last["py"]), float(last["p_yaw"]))
+    finished = bool(events & {"reached", "skipped"})
+    state.run.resume_at(
+        task_index=int(last["task"]) - (0 if finished else 1),
+        tick=int(last["tick"]) + 1,
+        participant=Pose(float(last["px"]), float(last["py"]), float(last["p_yaw"])),
+        mid_task=not finished,
+    )
     state.started = True
-    # Mid-task: the task goes on. PhaseRun begins it afresh at the next step (robot at
-    # home, as after any pause); that row must not claim a second task_start.
-    state.continues_task = not finished and not run.done
 
 
 def sample_row(
@@ -177,49 +173,22 @@ def sample_row(
     keys: str,
     extra_events: list[str],
 ) -> tuple[Any, ...]:
-    """One samples row in SPEC §5 column order."""
+    """One samples row in SPEC §5 column order, built by the export's own row builder."""
     ph = phase.record
-    is_trial = ph.phase == "trial"
     cond = phase.condition
-    label = cond.label if (is_trial and cond is not None) else ""
-    psi = cond.psi if (is_trial and cond is not None) else None
-    # Order inside the cell: the task's start, then what happened during the tick, then its end.
-    order = ["task_start", "resumed", "focus_lost", "focus_gained", "reached", "skipped", "paused"]
-    got = list(rec.events) + extra_events
-    if phase.continues_task:
-        got = [e for e in got if e != "task_start"]
-        phase.continues_task = False
-    event = join_events(e for e in order if e in got)
-    robot = rec.robot
-    state = rec.robot_state if is_trial else None
-    est = rec.robot_est if is_trial else None
-    return (
-        participant_id,
-        ph.trial,
-        label,
-        psi,
-        ph.phase,
-        rec.task,
-        rec.target,
-        float(rec.target_xy[0]),
-        float(rec.target_xy[1]),
-        rec.tick,
-        rec.tick * DT,
-        wall_time,
-        rec.participant.x,
-        rec.participant.y,
-        rec.participant.yaw,
-        face_world,
-        robot.x if robot is not None else None,
-        robot.y if robot is not None else None,
-        robot.yaw if robot is not None else None,
-        state[0] if state is not None else None,
-        state[1] if state is not None else None,
-        est[0] if est is not None else None,
-        est[1] if est is not None else None,
-        keys,
-        event,
+    row = records.sample_row(
+        rec,
+        participant_id=participant_id,
+        trial=ph.trial,
+        condition=cond.label if cond is not None else "",
+        psi=cond.psi if cond is not None else None,
+        phase=ph.phase,
+        wall_time=wall_time,
+        face_yaw=face_world,
+        keys=keys,
+        extra_events=extra_events,
     )
+    return records.sample_values(row)
 
 
 @dataclass

@@ -10,6 +10,8 @@ from experiments.schema import SAMPLE_COLUMNS, TICK_SECONDS, join_events
 from model.trial import TickRecord
 
 NAN = math.nan
+# Inside a cell, events read in the order they happen within the tick.
+EVENT_ORDER = ("task_start", "resumed", "focus_lost", "focus_gained", "reached", "skipped", "paused")
 
 
 def sample_row(
@@ -25,7 +27,7 @@ def sample_row(
     keys: str = "",
     extra_events: Iterable[str] = (),
 ) -> dict[str, Any]:
-    """The row for `rec`; `extra_events` (paused, resumed, focus_*) come before the task's own.
+    """The row for `rec`, with `extra_events` (paused, resumed, focus_*) merged into `event`.
 
     On familiarization and practice rows `condition`, `psi` and the robot's state are
     empty (SPEC §5); the still robot's pose is still logged in practice.
@@ -59,7 +61,12 @@ def sample_row(
         "est_c": est[0] if est is not None else NAN,
         "est_a": est[1] if est is not None else NAN,
         "keys": keys,
-        "event": join_events([*extra_events, *rec.events]),
+        "event": join_events(e for e in EVENT_ORDER if e in {*extra_events, *rec.events}),
     }
     assert tuple(row) == SAMPLE_COLUMNS
     return row
+
+
+def sample_values(row: dict[str, Any]) -> tuple[Any, ...]:
+    """The row's values in SPEC order, empty cells as None (SQL NULL) rather than NaN."""
+    return tuple(None if isinstance(v, float) and math.isnan(v) else v for v in row.values())

@@ -100,6 +100,21 @@ class PhaseRun:
         if self._started:
             self.robot_home(self.participant)
 
+    def resume_at(self, task_index: int, tick: int, participant: Pose, mid_task: bool) -> None:
+        """Continue a phase rebuilt from its log after a restart; the next row is `tick`.
+
+        Mid-task, the task goes on as after any pause: robot at home, participant at the
+        last logged pose, and no second `task_start`.
+        """
+        self.task_index = task_index
+        self.tick = tick
+        self.participant = participant
+        self._skip = False
+        self._fresh = False
+        self._started = mid_task and not self.done
+        if self._started:
+            self.robot_home(participant)
+
     def reached(self, p: Pose) -> bool:
         k = pole_index(self.target)
         if k is not None:

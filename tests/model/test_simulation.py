@@ -104,3 +104,16 @@ def test_skip_ends_the_task_with_a_skipped_event() -> None:
 def test_object_targets_need_a_robot() -> None:
     with pytest.raises(ValueError, match="need a robot"):
         PhaseRun([OBJECT], FIELD, None, Pose(*FIELD.start))
+
+
+def test_a_phase_resumed_mid_task_goes_on_without_a_second_task_start() -> None:
+    robot = ModelRobot(ModelRobotConfig(psi=0.01), Pose(3.0, 3.0, 0.0))
+    phase = PhaseRun(["pole:4", "pole:2"], FIELD, robot, Pose(*FIELD.start))
+    here = Pose(-2.0, 1.0, 0.3)
+    phase.resume_at(task_index=0, tick=120, participant=here, mid_task=True)
+    assert math.hypot(robot.pose.x - FIELD.home[0], robot.pose.y - FIELD.home[1]) == 0.0
+    rec = phase.step(here)
+    assert (rec.tick, rec.task, rec.events) == (120, 1, ())
+    # Restored between tasks, the next task starts properly.
+    phase.resume_at(task_index=1, tick=200, participant=here, mid_task=False)
+    assert phase.step(here).events == ("task_start",)
