@@ -452,7 +452,14 @@ def install_security(app: FastAPI, settings: Settings) -> None:
 
 def safe_next(target: str | None) -> str:
     """Where to go after login: only our own admin pages (no open redirect)."""
-    if target and target.startswith(ADMIN_PREFIX) and not target.startswith("//") and "\\" not in target:
+    if (
+        target
+        and len(target) <= 512
+        and target.startswith(ADMIN_PREFIX)
+        and not target.startswith("//")
+        and "\\" not in target
+        and all(32 <= ord(ch) != 127 for ch in target)
+    ):
         parts = urlsplit(target)
         if not parts.scheme and not parts.netloc:
             return target

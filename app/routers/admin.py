@@ -207,7 +207,10 @@ async def login(request: Request) -> Response:
     if foreign_origin(request):
         return error_page(request, 403, "Refused", "The log-in form must be sent from this server's own page.", LOGIN_PATH)
     try:
-        form = small_form(LoginForm, await read_form(request))
+        raw = await read_form(request)
+        # Only the token decides; a tampered `next` (our page fills it in) falls back to
+        # /admin rather than failing a log-in with the right token.
+        form = small_form(LoginForm, {"token": raw.get("token", "")})
     except FormBodyError as e:
         return _render(request, "admin_login.html", e.status, logged_in=False, next="/admin", errors={"token": e.message})
     except FormError as e:
@@ -215,9 +218,9 @@ async def login(request: Request) -> Response:
                        errors={"token": e.errors.get("token") or message_for("token", "invalid form")})
     if not is_admin_token(_settings(request), form.token):
         await asyncio.sleep(WRONG_TOKEN_DELAY)
-        return _render(request, "admin_login.html", 401, logged_in=False, next=safe_next(form.next),
+        return _render(request, "admin_login.html", 401, logged_in=False, next=safe_next(raw.get("next")),
                        errors={"token": message_for("token", "wrong token")})
-    resp = RedirectResponse(safe_next(form.next), status_code=303)
+    resp = RedirectResponse(safe_next(raw.get("next")), status_code=303)
     resp.set_cookie(
         SESSION_COOKIE,
         make_session(_settings(request)),
