@@ -10,10 +10,10 @@ import math
 
 import numpy as np
 
-from model.behaviour import behave, keep_distance, saturate, social_gradient
+from model.behaviour import behave, saturate, social_gradient
 from model.estimation import Grid, estimate
 from model.field import block
-from model.geometry import Pose, wrap
+from model.geometry import Pose, keep_distance, wrap
 from model.params import DT, FieldConfig, ModelRobotConfig, ParticipantConfig, RandomWalkerConfig, State
 from model.update import consider
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from model.geometry import Pose, wrap
+from model.geometry import Pose, keep_distance, wrap
 from model.params import DT, Behaviour, State
 
 
@@ -85,23 +85,6 @@ def social_step(grad: Gradient, s: State | tuple[float, float], b: Behaviour) ->
     dy = step * (f_r * grad.uy + f_t * grad.ux)
     dyaw = b.turn_rate * DT * math.tanh(b.turn_gain * a * grad.y2)
     return dx, dy, dyaw
-
-
-def keep_distance(before: tuple[float, float], after: tuple[float, float], other: tuple[float, float], d_min: float) -> tuple[float, float]:
-    """Stop a step from closing in below d_min (or below the current distance, if already closer).
-
-    The position is pulled back along the line from the other, so no agent ever walks
-    through another and one already too close is never teleported.
-    """
-    r_before = math.hypot(before[0] - other[0], before[1] - other[1])
-    limit = min(d_min, r_before)
-    dx, dy = after[0] - other[0], after[1] - other[1]
-    r_after = math.hypot(dx, dy)
-    if r_after >= limit:
-        return after
-    if r_after < 1e-12:
-        return before
-    return other[0] + dx * limit / r_after, other[1] + dy * limit / r_after
 
 
 def behave(me: Pose, other: Pose, s: State | tuple[float, float], b: Behaviour) -> Pose:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from model.geometry import Pose
+from model.geometry import Pose, keep_distance
 from model.params import FieldConfig
 
 XY = tuple[float, float]
@@ -16,24 +16,14 @@ def clamp_to_walls(p: XY, field: FieldConfig) -> XY:
     return min(max(p[0], -hx), hx), min(max(p[1], -hy), hy)
 
 
-def _push_out(p: XY, centre: XY, radius: float, before: XY) -> XY:
-    dx, dy = p[0] - centre[0], p[1] - centre[1]
-    d = math.hypot(dx, dy)
-    if d >= radius:
-        return p
-    if d < 1e-12:
-        return before
-    return centre[0] + dx * radius / d, centre[1] + dy * radius / d
-
-
 def block(before: XY, after: XY, field: FieldConfig, robot: XY | None = None, robot_radius: float | None = None) -> XY:
     """Where a body that wanted to step `before -> after` ends up: it slides along obstacles."""
     p = clamp_to_walls(after, field)
     for pole in field.poles.values():
-        p = _push_out(p, pole, field.stop_pole, before)
+        p = keep_distance(before, p, pole, field.stop_pole)
     if robot is not None:
         r = field.stop_robot if robot_radius is None else robot_radius
-        p = _push_out(p, robot, r, before)
+        p = keep_distance(before, p, robot, r)
     return clamp_to_walls(p, field)
 
 

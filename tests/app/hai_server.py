@@ -17,18 +17,10 @@ from typing import Any
 import httpx
 import numpy as np
 
+from app.bench_server import CHROMIUM, CHROMIUM_ARGS  # one list of the flags this machine's Chromium needs
+
 REPO = Path(__file__).resolve().parents[2]
 HAI = [str(Path(sys.executable).with_name("hai"))]
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--use-gl=swiftshader",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 ADMIN_TOKEN = "test-admin-token-0123456789abcdef"
 
 
