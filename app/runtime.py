@@ -23,7 +23,6 @@ import math
 import secrets
 import threading
 import time
-from collections import deque
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field as dc_field
 from typing import TYPE_CHECKING, Any
@@ -31,6 +30,7 @@ from typing import TYPE_CHECKING, Any
 from pydantic import ValidationError
 from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketState
 
+from app.latency import LatencyRing
 from app.schemas import (
     CLIENT_MESSAGE,
     FaceMessage,
@@ -164,7 +164,7 @@ class Session:
     proxy_close: Callable[[], Awaitable[None]] | None = None
     task: asyncio.Task[None] | None = None
     pause_requested: bool = False
-    lateness_ms: deque[float] = dc_field(default_factory=lambda: deque(maxlen=20 * 600))
+    lateness_ms: LatencyRing = dc_field(default_factory=lambda: LatencyRing(20 * 600))
     missed_ticks: int = 0
     malformed: int = 0
     rate_limited: int = 0
@@ -188,7 +188,7 @@ class Runtime:
         self._proxy_links: dict[str, str] = {}  # nonce -> participant id, for viser clients
         self.frames_per_tick = max(1, round(settings.view_hz * DT))
         # Every tick's lateness on this server (bench server reads and resets it).
-        self.all_lateness_ms: deque[float] = deque(maxlen=500_000)
+        self.all_lateness_ms = LatencyRing(500_000)
         self.all_missed = 0
         self.all_ticks = 0
         self.malformed_total = 0
@@ -695,7 +695,6 @@ class Runtime:
         run = s.phase.run if s.phase is not None else None
         robot = run.robot.pose if (run is not None and run.robot is not None) else None
         in_phase = run is not None and not run.done
-        lat = sorted(s.lateness_ms)
         status = s.status if (s.key_ws is not None or s.status in ("running", "end")) else "offline"
         return LiveSnapshot(
             participant_id=s.pid,
@@ -715,7 +714,7 @@ class Runtime:
             connected=s.key_ws is not None,
             status=status,
             malformed_messages=s.malformed,
-            tick_late_ms_p99=lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else None,
+            tick_late_ms_p99=s.lateness_ms.quantile(0.99),
             missed_ticks=s.missed_ticks,
             view_frames=s.frames,
         )
@@ -777,18 +776,14 @@ class Runtime:
     # --- measurements (bench server) -------------------------------------------------------
 
     def stats(self) -> dict[str, Any]:
-        lat = sorted(self.all_lateness_ms)
-
-        def q(p: float) -> float | None:
-            return lat[min(len(lat) - 1, int(p * len(lat)))] if lat else None
-
+        lat = self.all_lateness_ms
         w = self.store.writer
         return {
             "ticks": self.all_ticks,
             "missed_ticks": self.all_missed,
-            "tick_late_ms_p50": q(0.50),
-            "tick_late_ms_p99": q(0.99),
-            "tick_late_ms_max": lat[-1] if lat else None,
+            "tick_late_ms_p50": lat.quantile(0.50),
+            "tick_late_ms_p99": lat.quantile(0.99),
+            "tick_late_ms_max": lat.quantile(1.0),
             "running": sum(1 for s in self.sessions.values() if s.status == "running"),
             "malformed_messages": self.malformed_total,
             "writer": None if w is None else {"commits": w.commits, "rows": w.rows_written, "errors": w.errors,
