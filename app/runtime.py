@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any
 from pydantic import ValidationError
 from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketState
 
-from app.latency import LatencyRing
+from app.rings import Ring
 from app.schemas import (
     CLIENT_MESSAGE,
     FaceMessage,
@@ -164,7 +164,7 @@ class Session:
     proxy_close: Callable[[], Awaitable[None]] | None = None
     task: asyncio.Task[None] | None = None
     pause_requested: bool = False
-    lateness_ms: LatencyRing = dc_field(default_factory=lambda: LatencyRing(20 * 600))
+    lateness_ms: Ring = dc_field(default_factory=lambda: Ring(20 * 600))
     missed_ticks: int = 0
     malformed: int = 0
     rate_limited: int = 0
@@ -188,7 +188,7 @@ class Runtime:
         self._proxy_links: dict[str, str] = {}  # nonce -> participant id, for viser clients
         self.frames_per_tick = max(1, round(settings.view_hz * DT))
         # Every tick's lateness on this server (bench server reads and resets it).
-        self.all_lateness_ms = LatencyRing(500_000)
+        self.all_lateness_ms = Ring(500_000)
         self.all_missed = 0
         self.all_ticks = 0
         self.malformed_total = 0

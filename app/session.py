@@ -7,12 +7,12 @@ Times here are the server's monotonic clock in seconds.
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass, field as dc_field
 from typing import Any
 
 import numpy as np
 
+from app.rings import Ring
 from app.schemas import Condition, ParticipantRecord, PhaseRecord
 from app.settings import Settings
 from app.storage import derive_seed, split_step
@@ -237,17 +237,17 @@ class KeyInput:
 
 @dataclass
 class Trails:
-    """The monitor's last ~60 s, one entry per tick."""
+    """The monitor's last ~60 s, one entry per tick, in fixed memory."""
 
     maxlen: int
-    participant: deque[tuple[float, float]] = dc_field(init=False)
-    robot: deque[tuple[float, float]] = dc_field(init=False)
-    state: deque[tuple[float, float, float, float, float]] = dc_field(init=False)
+    participant: Ring = dc_field(init=False)
+    robot: Ring = dc_field(init=False)
+    state: Ring = dc_field(init=False)  # t, c, a, est_c, est_a
 
     def __post_init__(self) -> None:
-        self.participant = deque(maxlen=self.maxlen)
-        self.robot = deque(maxlen=self.maxlen)
-        self.state = deque(maxlen=self.maxlen)
+        self.participant = Ring(self.maxlen, 2)
+        self.robot = Ring(self.maxlen, 2)
+        self.state = Ring(self.maxlen, 5)
 
     def clear(self) -> None:
         self.participant.clear()

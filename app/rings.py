@@ -1,0 +1,49 @@
+"""Per-tick histories in fixed memory: numpy rings written in full when created.
+
+A deque of Python floats or tuples grows by tens of bytes a tick until it reaches its
+cap, which a load test reads as a leak (50 sessions x 20 Hz) and which lengthens every
+full garbage collection. A ring costs its whole size at creation and nothing after.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+
+
+class Ring:
+    """The last `capacity` rows of `width` floats, oldest first when read."""
+
+    def __init__(self, capacity: int, width: int = 1):
+        # np.full writes every page now: np.zeros would only map them, and RSS would
+        # still grow as the ring fills.
+        self._buf = np.full((capacity, width), np.nan)
+        self._next = 0
+        self._count = 0
+
+    def append(self, row: float | tuple[float, ...]) -> None:
+        self._buf[self._next] = row
+        self._next = (self._next + 1) % len(self._buf)
+        self._count = min(self._count + 1, len(self._buf))
+
+    def __len__(self) -> int:
+        return self._count
+
+    def clear(self) -> None:
+        self._next = self._count = 0
+
+    def array(self) -> np.ndarray:
+        if self._count < len(self._buf):
+            return self._buf[: self._count]
+        return np.roll(self._buf, -self._next, axis=0)
+
+    def __iter__(self) -> Iterator[tuple[float, ...]]:
+        return (tuple(r) for r in self.array().tolist())
+
+    def quantile(self, q: float) -> float | None:
+        """The q-quantile of the first column (nearest rank below), None when empty."""
+        if not self._count:
+            return None
+        data = np.sort(self._buf[: self._count, 0])
+        return float(data[min(self._count - 1, int(q * self._count))])
