@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -18,7 +19,9 @@ from hai_server import Participant, ServerProcess, assert_every_tick_logged
 
 pytestmark = pytest.mark.browser
 
-IMAGES = Path(__file__).resolve().parents[2] / "docs" / "images"
+# Set HAI_SCREENSHOT_DIR (e.g. to docs/images) to also save the participant-*.png shots;
+# a plain test run leaves the committed pictures alone.
+IMAGES = Path(os.environ["HAI_SCREENSHOT_DIR"]) if os.environ.get("HAI_SCREENSHOT_DIR") else None
 VIEWPORT = {"width": 800, "height": 450}
 
 
@@ -49,6 +52,8 @@ def red_mask(png: bytes) -> tuple[np.ndarray, np.ndarray]:
 
 
 def save(png: bytes, name: str) -> None:
+    if IMAGES is None:
+        return
     IMAGES.mkdir(parents=True, exist_ok=True)
     (IMAGES / name).write_bytes(png)
 
