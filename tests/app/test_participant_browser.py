@@ -15,7 +15,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from app.viser_scene import EYE_HEIGHT, H_FOV, POLE_HEIGHT, POLE_RADIUS
 from hai_server import Participant, ServerProcess, assert_every_tick_logged
+from model.params import FieldConfig
 
 pytestmark = pytest.mark.browser
 
@@ -46,9 +48,35 @@ def live(server: ServerProcess, pid: str) -> dict[str, Any]:
 
 
 def red_mask(png: bytes) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels where red dominates: the lit and the shaded side of the red target.
+
+    A fixed brightness cut (r > 150) missed the shaded side, which is most of a far pole.
+    """
     img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
     r, g, b = img[..., 0], img[..., 1], img[..., 2]
-    return (r > 150) & (g < 70) & (b < 70), img
+    return (r > 80) & (r > 2 * g) & (r > 2 * b), img
+
+
+def pole_on_screen(pose: tuple[float, float, float], pole: tuple[float, float], width: int, height: int) -> tuple[float, float, float] | None:
+    """Where the pole must appear: (column, half-width in px, visible area in px), or None if behind.
+
+    The pinhole of app/viser_scene.py: horizontal fov 90 deg, so the focal length is
+    width / 2 in both axes; the eye at EYE_HEIGHT looking level.
+    """
+    x, y, yaw = pose
+    dx, dy = pole[0] - x, pole[1] - y
+    depth = dx * math.cos(yaw) + dy * math.sin(yaw)
+    side = -dx * math.sin(yaw) + dy * math.cos(yaw)  # + is to the left
+    if depth <= POLE_RADIUS:
+        return None
+    f = (width / 2) / math.tan(H_FOV / 2)
+    col = width / 2 - f * side / depth
+    half = f * POLE_RADIUS / depth
+    top = height / 2 - f * (POLE_HEIGHT - EYE_HEIGHT) / depth
+    bottom = height / 2 + f * EYE_HEIGHT / depth
+    cols = max(0.0, min(col + half, width) - max(col - half, 0.0))
+    rows = max(0.0, min(bottom, height) - max(top, 0.0))
+    return col, half, cols * rows
 
 
 def save(png: bytes, name: str) -> None:
@@ -118,8 +146,13 @@ def test_a_trial_in_the_browser(server: ServerProcess, browser: Any, tmp_path: P
     save(png, "participant-trial.png")
     red, img = red_mask(png)
     assert img.std() > 20, "the view is blank"
-    assert red.sum() > 150, f"no red target in view ({red.sum()} red pixels)"
     assert targets[0].startswith("pole:")
+    s = live(server, p.id)["participant"]
+    seen = pole_on_screen((s["x"], s["y"], s["yaw"]), FieldConfig().poles[int(targets[0].split(":")[1])], VIEWPORT["width"], VIEWPORT["height"])
+    assert seen is not None
+    col, half, area = seen
+    band = red[:, max(0, int(col - half) - 4): int(col + half) + 5]
+    assert band.sum() > 0.5 * area, f"the red target is not where it must be (column {col:.0f}: {band.sum()} of {area:.0f} px red)"
 
     frames0, t0 = live(server, p.id)["view_frames"], time.monotonic()
     steer_to_target(page, server, p.id)
@@ -146,8 +179,6 @@ def test_a_trial_in_the_browser(server: ServerProcess, browser: Any, tmp_path: P
     assert rows[-1]["event"].endswith("paused")  # closing the tab paused the trial
     assert [r["event"] for r in rows].count("resumed") == 1  # after the reload
     k = int(targets[0].split(":")[1])
-    from model.params import FieldConfig
-
     pole = FieldConfig().poles[k]
     last = first[-1]
     assert math.hypot(last["px"] - pole[0], last["py"] - pole[1]) <= 0.6 + 1e-9
@@ -238,15 +269,21 @@ def test_two_participants_at_once_are_isolated(server: ServerProcess, browser: A
     assert abs(rb[-1]["px"] - rb[0]["px"]) < 1e-9 and turned < -1.0
     assert la["participant"]["x"] == pytest.approx(ra[-1]["px"]) and lb["participant"]["yaw"] == pytest.approx(rb[-1]["p_yaw"])
     # Each view shows its own red pole exactly when its own pose puts it in the 90 deg view.
-    from model.params import FieldConfig
-
     poles = FieldConfig().poles
     for rows, target, shot in ((ra, ta, shot_a), (rb, tb, shot_b)):
-        x, y = poles[int(target.split(":")[1])]
+        pole = poles[int(target.split(":")[1])]
+        x, y = pole
         off = wrap(math.atan2(y - rows[-1]["py"], x - rows[-1]["px"]) - rows[-1]["p_yaw"])
         red, _ = red_mask(shot)
         if abs(off) < math.radians(40):
-            assert red.sum() > 100, f"{target} at {math.degrees(off):.0f} deg is not red in view"
+            seen = pole_on_screen((rows[-1]["px"], rows[-1]["py"], rows[-1]["p_yaw"]), pole, small["width"], small["height"])
+            assert seen is not None
+            col, half, area = seen
+            lo, hi = max(0, int(col - half) - 4), int(col + half) + 5
+            band = red[:, lo:hi]
+            # Its own red pole, in the column its own pose puts it, and no other red.
+            assert band.sum() > 0.5 * area, f"{target} at {math.degrees(off):.0f} deg: {band.sum()} of {area:.0f} px red at column {col:.0f}"
+            assert red.sum() - band.sum() < 20, f"red outside {target}'s column {col:.0f}"
         elif abs(off) > math.radians(50):
             assert red.sum() < 20, f"red in view though {target} is at {math.degrees(off):.0f} deg"
     assert abs(wrap(math.atan2(poles[int(ta.split(":")[1])][1], 7 + 6.4))) < math.radians(40)  # A's is ahead
