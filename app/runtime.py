@@ -500,7 +500,8 @@ class Runtime:
                 problem = None
                 if data is None:
                     problem = "binary messages are not accepted"
-                elif len(data) > limit:
+                elif len(data) > limit or len(data.encode("utf-8", "surrogatepass")) > limit:
+                    # the limit is in bytes; the cheap character count refuses most first
                     problem = f"message larger than {limit} bytes"
                 elif not bucket.take():
                     s.rate_limited += 1

@@ -170,7 +170,13 @@ class PhaseRecord(BaseModel):
 # --- websocket messages from the participant page -------------------------------------
 
 
-class KeysMessage(_Strict):
+class _Wire(_Strict):
+    """A message our own page sends: JSON types exactly (no "true" for true, no "1" for 1)."""
+
+    model_config = ConfigDict(strict=True, str_strip_whitespace=False)
+
+
+class KeysMessage(_Wire):
     """The set of held movement keys after a change, with the browser's event time."""
 
     type: Literal["keys"]
@@ -179,25 +185,25 @@ class KeysMessage(_Strict):
     now: float = Field(ge=0, description="send time, ms on the page's clock")
 
 
-class FaceMessage(_Strict):
+class FaceMessage(_Wire):
     """Mouse-look: the face yaw relative to the body, radians, +/- pi/2."""
 
     type: Literal["face"]
     yaw: float = Field(ge=-math.pi / 2, le=math.pi / 2)
 
 
-class FocusMessage(_Strict):
+class FocusMessage(_Wire):
     type: Literal["focus"]
     focused: bool
 
 
-class StartMessage(_Strict):
+class StartMessage(_Wire):
     """Enter or the Start button: begin (or continue after a pause) the current phase."""
 
     type: Literal["start"]
 
 
-class PingMessage(_Strict):
+class PingMessage(_Wire):
     type: Literal["ping"]
     now: float = Field(ge=0)
 

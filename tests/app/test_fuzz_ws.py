@@ -140,16 +140,14 @@ def refused(frame: str | bytes) -> tuple[bool, bool]:
     """(must be refused, may be refused) by the documented rules, with the server's own schema."""
     if isinstance(frame, bytes):
         return True, True
-    n_bytes = len(frame.encode())
-    if n_bytes > LIMIT and len(frame) > LIMIT:
+    if len(frame.encode()) > LIMIT:  # the limit counts UTF-8 bytes, not characters
         return True, True
-    ambiguous = len(frame) <= LIMIT < n_bytes  # 2 KiB of UTF-8 but fewer characters: either reading is fine
     try:
         msg = CLIENT_MESSAGE.validate_json(frame)
     except (ValidationError, ValueError):
         return True, True
     _assert_sane(msg)
-    return False, ambiguous
+    return False, False
 
 
 def _assert_sane(m: Any) -> None:
