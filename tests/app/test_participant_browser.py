@@ -18,6 +18,7 @@ from PIL import Image
 from app.viser_scene import EYE_HEIGHT, H_FOV, POLE_HEIGHT, POLE_RADIUS
 from hai_server import Participant, ServerProcess, assert_every_tick_logged
 from model.params import FieldConfig
+from model.protocol import pole_index
 
 pytestmark = pytest.mark.browser
 
@@ -77,6 +78,18 @@ def pole_on_screen(pose: tuple[float, float, float], pole: tuple[float, float], 
     cols = max(0.0, min(col + half, width) - max(col - half, 0.0))
     rows = max(0.0, min(bottom, height) - max(top, 0.0))
     return col, half, cols * rows
+
+
+def red_at_pole(red: np.ndarray, pose: tuple[float, float, float], pole: tuple[float, float]) -> tuple[int, float, float]:
+    """(red pixels in the pole's predicted columns, its predicted visible area, its column).
+
+    The band is 4 px wider on each side than the projection, for antialiasing and rounding.
+    """
+    height, width = red.shape
+    seen = pole_on_screen(pose, pole, width, height)
+    assert seen is not None, f"pole {pole} is behind the pose {pose}"
+    col, half, area = seen
+    return int(red[:, max(0, int(col - half) - 4): int(col + half) + 5].sum()), area, col
 
 
 def save(png: bytes, name: str) -> None:
@@ -148,11 +161,10 @@ def test_a_trial_in_the_browser(server: ServerProcess, browser: Any, tmp_path: P
     assert img.std() > 20, "the view is blank"
     assert targets[0].startswith("pole:")
     s = live(server, p.id)["participant"]
-    seen = pole_on_screen((s["x"], s["y"], s["yaw"]), FieldConfig().poles[int(targets[0].split(":")[1])], VIEWPORT["width"], VIEWPORT["height"])
-    assert seen is not None
-    col, half, area = seen
-    band = red[:, max(0, int(col - half) - 4): int(col + half) + 5]
-    assert band.sum() > 0.5 * area, f"the red target is not where it must be (column {col:.0f}: {band.sum()} of {area:.0f} px red)"
+    k = pole_index(targets[0])
+    assert k is not None
+    in_band, area, col = red_at_pole(red, (s["x"], s["y"], s["yaw"]), FieldConfig().poles[k])
+    assert in_band > 0.5 * area, f"the red target is not where it must be (column {col:.0f}: {in_band} of {area:.0f} px red)"
 
     frames0, t0 = live(server, p.id)["view_frames"], time.monotonic()
     steer_to_target(page, server, p.id)
@@ -276,14 +288,10 @@ def test_two_participants_at_once_are_isolated(server: ServerProcess, browser: A
         off = wrap(math.atan2(y - rows[-1]["py"], x - rows[-1]["px"]) - rows[-1]["p_yaw"])
         red, _ = red_mask(shot)
         if abs(off) < math.radians(40):
-            seen = pole_on_screen((rows[-1]["px"], rows[-1]["py"], rows[-1]["p_yaw"]), pole, small["width"], small["height"])
-            assert seen is not None
-            col, half, area = seen
-            lo, hi = max(0, int(col - half) - 4), int(col + half) + 5
-            band = red[:, lo:hi]
+            in_band, area, col = red_at_pole(red, (rows[-1]["px"], rows[-1]["py"], rows[-1]["p_yaw"]), pole)
             # Its own red pole, in the column its own pose puts it, and no other red.
-            assert band.sum() > 0.5 * area, f"{target} at {math.degrees(off):.0f} deg: {band.sum()} of {area:.0f} px red at column {col:.0f}"
-            assert red.sum() - band.sum() < 20, f"red outside {target}'s column {col:.0f}"
+            assert in_band > 0.5 * area, f"{target} at {math.degrees(off):.0f} deg: {in_band} of {area:.0f} px red at column {col:.0f}"
+            assert red.sum() - in_band < 20, f"red outside {target}'s column {col:.0f}"
         elif abs(off) > math.radians(50):
             assert red.sum() < 20, f"red in view though {target} is at {math.degrees(off):.0f} deg"
     assert abs(wrap(math.atan2(poles[int(ta.split(":")[1])][1], 7 + 6.4))) < math.radians(40)  # A's is ahead
