@@ -231,6 +231,9 @@ def test_face_yaw_is_logged_in_the_world_frame(server: ServerProcess) -> None:
         c.wait_for(type="screen", screen="instructions")
         c.start()
         c.wait_for(type="screen", screen="running")
+        # The "running" screen can reach us before tick 0 is logged; the first row must
+        # show the face still straight ahead, so look aside only once it is committed.
+        _wait_rows(server, p.id, 1)
         c.send({"type": "face", "yaw": 1.2})
         c.keys("A")
         time.sleep(0.5)
