@@ -22,13 +22,15 @@ import pandas as pd
 from experiments.schema import split_events
 from model.estimation import Estimator
 from model.geometry import Pose, facing
-from model.params import DT, Behaviour, EstimatorConfig, FieldConfig, ParticipantConfig
+from model.params import DT, Behaviour, EstimatorConfig, FieldConfig, ParticipantConfig, PopulationConfig, Spread
 
 #: The grid of the posterior: psi per tick and c0 (the population's psi lies in [-0.05, 0]).
 PSI_GRID = np.round(np.arange(-0.07, 0.0201, 0.002), 6)
 C0_GRID = np.round(np.arange(-0.95, 0.9501, 0.05), 6)
 #: Concentrations of the heading error (SD about 18 deg down to 1 deg), marginalised.
 KAPPA_GRID = np.array([10.0, 30.0, 100.0, 300.0, 1000.0])
+#: The participant's clearance r0 (m), marginalised with the population's prior (docs/FIT.md).
+CLEAR_GRID = np.round(np.arange(0.7, 1.5001, 0.1), 6)
 OUTLIER = 0.05  # share of ticks the model does not explain (a uniform heading)
 HEADING_BINS = 720  # the clearance rule's table: 0.5 deg
 
@@ -42,6 +44,23 @@ class FitSettings:
     #: Multiplies the AR(1)-tempered log-likelihood: set so that 90 % intervals cover c0 in
     #: 89 % of the 54 trials of the tuning seed 1001 (docs/FIT.md); measured on other seeds.
     temperature: float = 0.15
+    #: The clearance's prior: the population's (docs/MODEL.md), a normal clipped to its range.
+    clearance_prior: Spread = PopulationConfig().clearance
+
+
+def clearance_prior(spread: Spread, grid: np.ndarray = CLEAR_GRID) -> np.ndarray:
+    """The clipped normal's mass per grid value: each value takes the half-way cells around
+    it, the ends also the tails beyond (where the clip puts them)."""
+    from scipy.stats import norm
+
+    edges = np.concatenate([[-np.inf], (grid[1:] + grid[:-1]) / 2, [np.inf]])
+    if spread.sd == 0:
+        mass = np.diff((edges >= spread.mean).astype(float))
+    else:
+        mass = np.diff(norm.cdf(edges, spread.mean, spread.sd))
+    if mass.sum() <= 0:
+        raise ValueError(f"the clearance prior {spread} puts no mass on the grid {grid[0]}-{grid[-1]} m")
+    return mass / mass.sum()
 
 
 @dataclass
@@ -52,14 +71,18 @@ class TrialSeries:
     update: np.ndarray  # bool per row: g runs at this row (pole task, a seen move)
     lik: np.ndarray  # bool per row: the row's heading enters the likelihood
     goal: np.ndarray  # (n, 2) unit vector to the target
-    grad: np.ndarray  # (n, 4): g1r, g1t, ux, uy of f's control term (zero when no robot)
+    grad: np.ndarray  # (clearance, n, 4): g1r, g1t, ux, uy of f's control term (zero when no robot)
     yaw_prev: np.ndarray
     yaw_obs: np.ndarray
-    clear_table: list[tuple[np.ndarray, np.ndarray] | None]  # per row: the clearance rule's table, or None
+    #: (clearance, scored rows, HEADING_BINS): the clearance rule's turn per heading bin, as an
+    #: index into the participant's search offsets (0: the heading is kept)
+    clear_shift: np.ndarray
+    seen_v: list[tuple[float, float, float, float]]  # per scored row: robot relative x, y and its seen velocity
 
 
 def _wrap(a: np.ndarray | float) -> Any:
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+    a = np.asarray(a)
+    return a - (2 * np.pi) * np.rint(a / (2 * np.pi))
 
 
 def _offsets() -> np.ndarray:
@@ -89,7 +112,9 @@ def series(rows: pd.DataFrame, settings: FitSettings = FitSettings()) -> TrialSe
     objects = (rows["target"] == "object").to_numpy()
     events = [set(split_events(str(e))) for e in rows["event"]]
     n = len(rows)
-    out = TrialSeries(np.zeros(n), np.zeros(n, bool), np.zeros(n, bool), np.zeros((n, 2)), np.zeros((n, 4)), pyaw.copy(), pyaw.copy(), [None] * n)
+    clears = CLEAR_GRID
+    out = TrialSeries(np.zeros(n), np.zeros(n, bool), np.zeros(n, bool), np.zeros((n, 2)), np.zeros((len(clears), n, 4)), pyaw.copy(), pyaw.copy(), np.zeros((0, 0, 0), np.uint8), [])
+    behaviours = [b.model_copy(update={"personal_distance": float(r0), "min_distance": min(b.min_distance, float(r0))}) for r0 in clears]
     tau_keep = math.exp(-DT / cfg.perceive_tau)
     bins = -np.pi + (np.arange(HEADING_BINS) + 0.5) * (2 * np.pi / HEADING_BINS)
     seen_before: Pose | None = None
@@ -121,39 +146,72 @@ def series(rows: pd.DataFrame, settings: FitSettings = FitSettings()) -> TrialSe
         if math.hypot(rxr, ryr) >= onset:
             continue  # beyond the onset the robot does not count: the row says nothing of psi or c0
         out.goal[t] = (dx / d, dy / d)
-        g = social_gradient(me, seen, b)
-        out.grad[t] = (g.g1r, g.g1t, g.ux, g.uy)
+        for j, bj in enumerate(behaviours):
+            g = social_gradient(me, seen, bj)
+            out.grad[j, t] = (g.g1r, g.g1t, g.ux, g.uy)
         out.yaw_prev[t] = me.yaw
         out.lik[t] = True
-        out.clear_table[t] = _clear_table(bins, rxr, ryr, v, field.walk_speed, b.personal_distance)
+        out.seen_v.append((rxr, ryr, v[0], v[1]))
+    idx = np.flatnonzero(out.lik)
+    reach = _reachable(bins, out.goal[idx], out.grad[:, idx], cfg.goal_weight_pole, cfg.social_gain)
+    out.clear_shift = _clear_shifts(bins, out.seen_v, field.walk_speed, clears, reach)
     return out
 
 
-def _clear_table(bins: np.ndarray, rx: float, ry: float, v: tuple[float, float], speed: float, r0: float) -> tuple[np.ndarray, np.ndarray] | None:
-    """model/participant.py `_keep_clear`'s passing distances, once per absolute heading bin:
-    (ok, distance) per bin, or None when no heading comes closer than the clearance."""
-    wx = v[0] - speed * np.cos(bins)
-    wy = v[1] - speed * np.sin(bins)
-    w2 = np.maximum(wx * wx + wy * wy, 1e-12)
-    tt = np.maximum(-(rx * wx + ry * wy) / w2, 0.0)
-    mpd = np.hypot(rx + wx * tt, ry + wy * tt)
-    ok = mpd >= r0
-    return None if ok.all() else (ok, mpd)
+def _reachable(bins: np.ndarray, goal: np.ndarray, grad: np.ndarray, w: float, K: float) -> np.ndarray:
+    """Per scored row, the heading bins the wanted direction can take for some c in (-1, 1) and
+    some clearance: `w goal + K c G` is a segment in c, so its heading sweeps the arc from its
+    c = -1 end through the goal's (c = 0) to its c = +1 end. Two bins of margin each side."""
+    gamma = np.arctan2(goal[:, 1], goal[:, 0])
+    lo, hi = np.zeros(len(goal)), np.zeros(len(goal))
+    for sign in (-1.0, 1.0):
+        g1r, g1t, ux, uy = (grad[..., i] for i in range(4))
+        vx = w * goal[:, 0] + sign * K * (g1r * ux - g1t * uy)
+        vy = w * goal[:, 1] + sign * K * (g1r * uy + g1t * ux)
+        rel = _wrap(np.arctan2(vy, vx) - gamma)  # (clearance, rows)
+        lo, hi = np.minimum(lo, rel.min(axis=0)), np.maximum(hi, rel.max(axis=0))
+    margin = 2 * (2 * np.pi / len(bins))
+    d = _wrap(bins[None, :] - gamma[:, None])
+    return (d >= lo[:, None] - margin) & (d <= hi[:, None] + margin)
 
 
-def _keep_clear(heading: np.ndarray, table: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-    """The participant's search (0, +2.5, -2.5, ... deg from the wanted heading) on the table."""
-    ok_abs, mpd = table
-    n = len(ok_abs)
+def _clear_shifts(bins: np.ndarray, seen: list[tuple[float, float, float, float]], speed: float, clears: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """Per clearance r0, scored row and heading bin, the turn the clearance rule makes
+    (model/participant.py `_keep_clear`'s search: 0, +2.5, -2.5, ... deg, the first heading
+    whose passing distance is at least r0, else the one passing farthest), as an index into
+    the search's offsets (0: the heading is kept): shape (r0, scored rows, bins)."""
     offsets = _offsets()
-    shift = np.rint(offsets / (2 * np.pi / n)).astype(int)
-    b = ((heading + np.pi) / (2 * np.pi) * n).astype(int) % n
-    ub, inv = np.unique(b, return_inverse=True)
-    cols = (ub[:, None] + shift[None, :]) % n
-    ok = ok_abs[cols]
-    k = np.where(ok.any(axis=1), np.argmax(ok, axis=1), np.argmax(mpd[cols], axis=1))
-    keep = ok[:, 0][inv].reshape(heading.shape)
-    return np.where(keep, heading, heading + offsets[k][inv].reshape(heading.shape))
+    n = len(bins)
+    if not seen:
+        return np.zeros((len(clears), 0, n), np.uint8)
+    cols = (np.arange(n)[:, None] + np.rint(offsets / (2 * np.pi / n)).astype(int)[None, :]) % n
+    rel = np.array(seen)
+    # Passing distance per row and absolute heading bin at the robot's seen velocity.
+    wx = rel[:, 2:3] - speed * np.cos(bins)[None, :]
+    wy = rel[:, 3:4] - speed * np.sin(bins)[None, :]
+    w2 = np.maximum(wx * wx + wy * wy, 1e-12)
+    tt = np.maximum(-(rel[:, 0:1] * wx + rel[:, 1:2] * wy) / w2, 0.0)
+    mpd = np.hypot(rel[:, 0:1] + wx * tt, rel[:, 1:2] + wy * tt)
+    # Only reachable (row, bin) pairs the largest clearance turns away from are searched, once
+    # for all r0: the first offset reaching r0 is where the running maximum along the search does.
+    ri, bi = np.nonzero((mpd < clears.max()) & reach)
+    first = np.empty((len(clears), len(ri)), int)
+    far = np.empty(len(ri), int)
+    todo = np.arange(len(ri))
+    for width in (17, len(offsets)):  # the near offsets settle most pairs; the rest get the whole search
+        for k0 in range(0, len(todo), 8192):
+            sl = todo[k0 : k0 + 8192]
+            m = mpd[ri[sl, None], cols[bi[sl], :width]]
+            far[sl] = np.argmax(m, axis=1)
+            run = np.maximum.accumulate(m, axis=1)
+            for j, r0 in enumerate(clears):
+                first[j, sl] = (run < r0).sum(axis=1)
+        todo = todo[first[:, todo].max(axis=0) >= width]
+    out = np.zeros((len(clears), len(rel), n), np.uint8)  # index into the search's offsets; 0: keep
+    for j, r0 in enumerate(clears):
+        turn = mpd[ri, bi] < r0
+        out[j, ri[turn], bi[turn]] = np.where(first[j] < len(offsets), first[j], far)[turn]
+    return out
 
 
 def _states(s: TrialSeries, psi: np.ndarray, c0: np.ndarray, pull: float) -> np.ndarray:
@@ -174,23 +232,23 @@ def _states(s: TrialSeries, psi: np.ndarray, c0: np.ndarray, pull: float) -> np.
     return out
 
 
-def residuals(s: TrialSeries, c: np.ndarray, settings: FitSettings) -> np.ndarray:
-    """Observed minus predicted yaw, per scored row and grid point: shape (rows, *grid)."""
+def residuals(s: TrialSeries, c: np.ndarray, settings: FitSettings, clearance: int) -> np.ndarray:
+    """Observed minus predicted yaw, per scored row and grid point: shape (rows, *grid),
+    for the clearance CLEAR_GRID[clearance]."""
     cfg = settings.participant
     idx = np.flatnonzero(s.lik)
     gx, gy = s.goal[idx, 0], s.goal[idx, 1]
-    g1r, g1t, ux, uy = (s.grad[idx, i] for i in range(4))
+    g1r, g1t, ux, uy = (s.grad[clearance, idx, i] for i in range(4))
     shape = (-1,) + (1,) * (c.ndim - 1)
     K = cfg.social_gain
     w = cfg.goal_weight_pole
     vx = w * gx.reshape(shape) + K * c * (g1r * ux - g1t * uy).reshape(shape)
     vy = w * gy.reshape(shape) + K * c * (g1r * uy + g1t * ux).reshape(shape)
     heading = np.arctan2(vy, vx)
-    for j, t in enumerate(idx):
-        table = s.clear_table[t]
-        if table is None:
-            continue
-        heading[j] = _keep_clear(heading[j], table)
+    shifts = s.clear_shift[clearance]
+    n = shifts.shape[-1]
+    b = ((heading + np.pi) / (2 * np.pi) * n).astype(int) % n
+    heading += _offsets()[shifts[np.arange(len(idx)).reshape(shape), b]]
     yaw_prev = s.yaw_prev[idx].reshape(shape)
     err = _wrap(heading - yaw_prev)
     step = settings.field.turn_speed * DT
@@ -236,7 +294,9 @@ class TrialFit:
     psi_at_edge: bool
     c0_at_edge: bool
     posterior: np.ndarray  # (psi, c0) on PSI_GRID x C0_GRID
-    loglik: np.ndarray  # (kappa, psi, c0), untempered
+    loglik: np.ndarray  # (kappa, clearance, psi, c0), untempered
+    clearance: float = math.nan  # posterior mean of the clearance r0 (m)
+    joint: np.ndarray | None = None  # (clearance, psi, c0): the posterior with the clearance
 
 
 def _interval(grid: np.ndarray, mass: np.ndarray, lo: float = 0.05, hi: float = 0.95) -> tuple[float, float, float]:
@@ -245,13 +305,18 @@ def _interval(grid: np.ndarray, mass: np.ndarray, lo: float = 0.05, hi: float = 
     return float(np.interp(lo, cdf, grid)), float(np.sum(grid * mass) / mass.sum()), float(np.interp(hi, cdf, grid))
 
 
-def summarise(ll: np.ndarray, factor: float, n: int) -> TrialFit:
-    """The posterior from the summed log-likelihood grid (kappa, psi, c0), tempered by `factor`."""
+def summarise(ll: np.ndarray, factor: float, n: int, log_prior_clear: np.ndarray | None = None) -> TrialFit:
+    """The posterior from the summed log-likelihood grid (kappa, clearance, psi, c0),
+    tempered by `factor`; the clearance's prior (log, per CLEAR_GRID value) is not tempered."""
     lt = ll * factor
+    if log_prior_clear is not None:
+        lt = lt + log_prior_clear[None, :, None, None]
     kb = int(np.unravel_index(np.argmax(lt), lt.shape)[0])
     lt = lt - lt.max()
-    post = np.exp(lt).sum(axis=0)  # flat prior over the box and over log kappa
-    post /= post.sum()
+    joint = np.exp(lt).sum(axis=0)  # flat prior over the box and over log kappa
+    joint /= joint.sum()
+    post = joint.sum(axis=0)
+    clear_post = joint.sum(axis=(1, 2))
     psi_lo, psi_mean, psi_hi = _interval(PSI_GRID, post.sum(axis=1))
     c_lo, c_mean, c_hi = _interval(C0_GRID, post.sum(axis=0))
     i, j = np.unravel_index(np.argmax(post), post.shape)
@@ -259,6 +324,7 @@ def summarise(ll: np.ndarray, factor: float, n: int) -> TrialFit:
     return TrialFit(
         psi_mean, psi_lo, psi_hi, c_mean, c_lo, c_hi, float(PSI_GRID[i]), float(C0_GRID[j]), float(KAPPA_GRID[kb]),
         n, factor, edge(post.sum(axis=1)), edge(post.sum(axis=0)), post, ll,
+        float(np.sum(CLEAR_GRID[: len(clear_post)] * clear_post)), joint,
     )  # fmt: skip
 
 
@@ -269,10 +335,12 @@ def fit_trial(rows: pd.DataFrame, settings: FitSettings = FitSettings()) -> Tria
         raise ValueError(f"only {n} scored ticks near the robot in pole tasks: too few to fit")
     pull = settings.participant.baseline_rate * DT
     c = _states(s, PSI_GRID, C0_GRID, pull)
-    e = residuals(s, c, settings)
-    ll = _vm_loglik(e)  # (kappa, psi, c0)
-    _, ib, jb = np.unravel_index(np.argmax(ll), ll.shape)
-    return summarise(ll, _ar1_factor(e[:, ib, jb]) * settings.temperature, n)
+    ll = np.stack([_vm_loglik(residuals(s, c, settings, j)) for j in range(len(CLEAR_GRID))], axis=1)  # (kappa, clearance, psi, c0)
+    _, jc, ib, jb = np.unravel_index(np.argmax(ll), ll.shape)
+    rho_factor = _ar1_factor(residuals(s, c[:, ib : ib + 1, jb : jb + 1], settings, int(jc))[:, 0, 0])
+    with np.errstate(divide="ignore"):
+        log_prior = np.log(clearance_prior(settings.clearance_prior))
+    return summarise(ll, rho_factor * settings.temperature, n, log_prior)
 
 
 def profile(fit: TrialFit) -> dict[str, np.ndarray]:
@@ -290,7 +358,7 @@ def _fit_one(job: tuple[dict[str, Any], pd.DataFrame, FitSettings]) -> tuple[dic
     return {
         **base, "psi": f.psi, "psi_lo90": f.psi_lo, "psi_hi90": f.psi_hi, "psi_map": f.psi_map,
         "c0": f.c0, "c0_lo90": f.c0_lo, "c0_hi90": f.c0_hi, "c0_map": f.c0_map,
-        "kappa": f.kappa, "n_ticks": f.n_ticks, "temper": f.temper,
+        "clearance": f.clearance, "kappa": f.kappa, "n_ticks": f.n_ticks, "temper": f.temper,
         "psi_at_edge": f.psi_at_edge, "c0_at_edge": f.c0_at_edge, "note": "",
     }, f  # fmt: skip
 
@@ -316,5 +384,5 @@ def fit_export(
     else:
         done = [_fit_one(j) for j in tqdm(jobs, desc="fitted trials", disable=not progress)]
     fits = {(r["participant_id"], r["trial"]): f for r, f in done if f is not None}
-    columns = ["participant_id", "trial", "condition", "psi", "psi_lo90", "psi_hi90", "psi_map", "c0", "c0_lo90", "c0_hi90", "c0_map", "kappa", "n_ticks", "temper", "psi_at_edge", "c0_at_edge", "note"]
+    columns = ["participant_id", "trial", "condition", "psi", "psi_lo90", "psi_hi90", "psi_map", "c0", "c0_lo90", "c0_hi90", "c0_map", "clearance", "kappa", "n_ticks", "temper", "psi_at_edge", "c0_at_edge", "note"]
     return pd.DataFrame([r for r, _ in done], columns=columns), fits

@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from experiments.fit import C0_GRID, PSI_GRID, FitSettings, TrialFit  # noqa: E402
+from experiments.fit import C0_GRID, CLEAR_GRID, PSI_GRID, FitSettings, TrialFit  # noqa: E402
 from experiments.resimulate import field_of, robot_of  # noqa: E402
 from model.agents import SimulatedParticipant  # noqa: E402
 from model.geometry import Pose  # noqa: E402
@@ -23,11 +23,14 @@ from model.simulation import make_robot, run_phase  # noqa: E402
 from model.trial import PhaseRun  # noqa: E402
 
 
-def draw_posterior(fit: TrialFit, k: int, rng: np.random.Generator) -> list[tuple[float, float]]:
-    flat = fit.posterior.ravel() / fit.posterior.sum()
+def draw_posterior(fit: TrialFit, k: int, rng: np.random.Generator) -> list[tuple[float, float, float]]:
+    """k draws of (psi, c0, clearance) from the fit's joint posterior."""
+    joint = fit.joint if fit.joint is not None else fit.posterior[None]
+    flat = joint.ravel() / joint.sum()
     idx = rng.choice(flat.size, size=k, p=flat)
-    i, j = np.unravel_index(idx, fit.posterior.shape)
-    return [(float(PSI_GRID[a]), float(C0_GRID[b])) for a, b in zip(i, j)]
+    h, i, j = np.unravel_index(idx, joint.shape)
+    clear = CLEAR_GRID if fit.joint is not None else np.array([np.nan])
+    return [(float(PSI_GRID[a]), float(C0_GRID[b]), float(clear[r])) for r, a, b in zip(h, i, j)]
 
 
 def simulate_paths(trial: dict[str, Any], config: dict[str, Any], fit: TrialFit, draws: int, settings: FitSettings, seed: int = 0) -> list[np.ndarray]:
@@ -37,9 +40,12 @@ def simulate_paths(trial: dict[str, Any], config: dict[str, Any], fit: TrialFit,
     number, trial_seed = int(trial["trial"]), int(trial["seed"])
     rng = np.random.default_rng([seed, trial_seed])
     paths = []
-    for psi, c0 in draw_posterior(fit, draws, rng):
+    for psi, c0, r0 in draw_posterior(fit, draws, rng):
         a0 = settings.participant.initial.a
         person = settings.participant.model_copy(update={"psi": psi, "initial": State(c=c0, a=a0)})
+        if r0 == r0:  # the clearance drawn with them (model/simulation.py draw_participant's rule)
+            b = person.behaviour
+            person = person.model_copy(update={"behaviour": b.model_copy(update={"personal_distance": r0, "min_distance": min(b.min_distance, r0)})})
         p = SimulatedParticipant(person, Pose(*field.start), rng)
         robot = make_robot(cfg, field, np.random.default_rng(robot_seed(trial_seed, number)))
         res = run_phase(PhaseRun(trial_targets(trial_seed, field), field, robot, p.pose), p, max_task_ticks=1200)

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from experiments.design import PAPER_CONDITIONS, PAPER_COUNTS
-from experiments.fit import FitSettings, TrialFit, fit_export, summarise
+from experiments.fit import FitSettings, TrialFit, clearance_prior, fit_export, summarise
 from experiments.simulate import drawn_participants, simulate_frames
 from model.params import PopulationConfig, Spread
 
@@ -67,7 +67,7 @@ def recovery(seeds: tuple[int, ...] = MEASURE_SEEDS, population: PopulationConfi
     return result, df
 
 
-def pool_participants(fits: dict[tuple[str, int], TrialFit]) -> dict[str, TrialFit]:
+def pool_participants(fits: dict[tuple[str, int], TrialFit], settings: FitSettings = FitSettings()) -> dict[str, TrialFit]:
     """One posterior per participant from all their trials (they keep psi and c0 across
     trials in the simulation): the product of the trials' tempered likelihoods."""
     by: dict[str, list[TrialFit]] = {}
@@ -75,8 +75,11 @@ def pool_participants(fits: dict[tuple[str, int], TrialFit]) -> dict[str, TrialF
         by.setdefault(pid, []).append(f)
     out = {}
     for pid, fs in by.items():
-        # Each trial's kappa is its own: marginalise it per trial, then multiply.
-        logs = [np.log(np.maximum(f.posterior, 1e-300)) for f in fs]
-        total = np.sum(logs, axis=0)
-        out[pid] = summarise(total[None, :, :], 1.0, sum(f.n_ticks for f in fs))
+        # Each trial's kappa is its own: marginalise it per trial, then multiply; the
+        # clearance is the participant's, so the joints multiply, with its prior once.
+        logs = [np.log(np.maximum(f.joint, 1e-300)) for f in fs if f.joint is not None]
+        with np.errstate(divide="ignore"):
+            log_prior = np.log(clearance_prior(settings.clearance_prior))
+        total = np.sum(logs, axis=0) - (len(logs) - 1) * np.where(np.isfinite(log_prior), log_prior, 0.0)[:, None, None]
+        out[pid] = summarise(total[None], 1.0, sum(f.n_ticks for f in fs))
     return out
