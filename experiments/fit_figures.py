@@ -91,3 +91,38 @@ def figure_job(job: tuple[dict[str, Any], pd.DataFrame, dict[str, Any], TrialFit
     out = folder / f"fit-{pid}-trial{number}.png"
     trial_figure(rows.sort_values("tick"), fit, paths, out, title, (field.width, field.height))
     return out
+
+
+def recovery_figure(df: pd.DataFrame, fits: dict[tuple[str, int], TrialFit], path: Path, n_profiles: int = 5) -> Path:
+    """`hai bench fit --figure`: fitted against true psi and c0 (90 % intervals), and the
+    profile of psi's log posterior (maximised over c0) for trials spread over the true psi."""
+    from experiments.fit import profile
+
+    fig, axes = plt.subplots(1, 4, figsize=(15, 3.8))
+    for a, name, unit in ((axes[0], "psi", " (per tick)"), (axes[1], "c0", "")):
+        lo, hi = df[name] - df[f"{name}_lo90"], df[f"{name}_hi90"] - df[name]
+        a.errorbar(df[f"{name}_true"], df[name], yerr=[lo, hi], fmt="o", ms=3, lw=0.6, color="tab:blue", alpha=0.7)
+        lim = [min(df[f"{name}_true"].min(), df[f"{name}_lo90"].min()), max(df[f"{name}_true"].max(), df[f"{name}_hi90"].max())]
+        a.plot(lim, lim, color="0.5", lw=0.8)
+        r = np.corrcoef(df[name], df[f"{name}_true"])[0, 1]
+        a.set_title(f"{name}: r = {r:.2f} over {len(df)} trials", fontsize=9)
+        a.set_xlabel(f"true {name}{unit}")
+        a.set_ylabel(f"fitted {name} (mean, 90 % interval)")
+    order = df.sort_values("psi_true")
+    picks = order.iloc[np.linspace(0, len(order) - 1, n_profiles).round().astype(int)]
+    for k, (a, name, grid) in enumerate(((axes[2], "psi", PSI_GRID), (axes[3], "c0", C0_GRID))):
+        for i, row in enumerate(picks.itertuples(index=False)):
+            f = fits.get((row.participant_id, int(row.trial)))
+            if f is None:
+                continue
+            color = plt.cm.viridis(i / max(n_profiles - 1, 1))
+            a.plot(grid, profile(f)[name], color=color, lw=1.0)
+            a.axvline(getattr(row, f"{name}_true"), color=color, ls=":", lw=1.0)
+        a.set_ylim(-8, 0.5)
+        a.set_xlabel(name)
+        a.set_ylabel("profile log posterior")
+        a.set_title(f"{name}'s profile, {n_profiles} trials (dotted: truth)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -32,11 +32,12 @@ MEASURE_SEEDS = (2001,)
 
 def recovery(seeds: tuple[int, ...] = MEASURE_SEEDS, population: PopulationConfig = RECOVERY_POPULATION, workers: int = 2, progress: bool = False) -> tuple[dict[str, Any], pd.DataFrame]:
     t0 = time.perf_counter()
-    tables, pooled = [], []
+    tables, pooled, all_fits = [], [], {}
     for seed in seeds:
         sim = simulate_frames(trials_per_condition=PAPER_COUNTS, conditions=PAPER_CONDITIONS, seed=seed, population=population, workers=workers, progress=progress)
         truth = drawn_participants(trials_per_condition=PAPER_COUNTS, conditions=PAPER_CONDITIONS, seed=seed, population=population)
         fits, by_trial = fit_export(sim["samples"], sim["trials"], FitSettings(), progress=progress, workers=workers)
+        all_fits.update(by_trial if len(seeds) == 1 else {})
         for pid, f in pool_participants(by_trial).items():
             pooled.append((f.psi, f.psi_lo, f.psi_hi, truth[pid].psi, f.c0, f.c0_lo, f.c0_hi, truth[pid].initial.c))
         fits["seed"] = seed
@@ -56,6 +57,7 @@ def recovery(seeds: tuple[int, ...] = MEASURE_SEEDS, population: PopulationConfi
         "coverage90_c0": round(cover("c0"), 3),
         "seconds": round(time.perf_counter() - t0, 1),
     }
+    df.attrs["fits"] = all_fits  # the per-trial posteriors, for a figure (one seed only)
     p = np.array(pooled)
     df.attrs["pooled"] = {
         "participants": int(len(p)),

@@ -75,8 +75,9 @@ def bench_load(
 @bench.command("fit")
 def bench_fit(
     json_out: bool = typer.Option(False, "--json", help='last line: {"trials", "psi_corr", "c0_corr", "coverage90_psi", "coverage90_c0", "seconds"}'),
-    seeds: str = typer.Option("2001", "--seeds", help="simulation seeds, comma-separated (the fit's constants were set on 1001)"),
+    seeds: str = typer.Option("2001", "--seeds", help="simulation seeds, comma-separated (the fit's constants were set on 1001-1002)"),
     out: Path | None = typer.Option(None, "--out", help="also write the per-trial fits with the truth (CSV)"),
+    figure: Path | None = typer.Option(None, "--figure", help="also draw fitted against true and a few trials' profiles (PNG)"),
 ) -> None:
     """Recovery of psi and c0 by `hai fit` on the paper's design simulated with known participants."""
     from experiments.fit_recovery import recovery
@@ -88,6 +89,10 @@ def bench_fit(
     result, table = recovery(chosen, progress=not json_out)
     if out is not None:
         table.to_csv(out, index=False)
+    if figure is not None:
+        from experiments.fit_figures import recovery_figure
+
+        recovery_figure(table, table.attrs.get("fits", {}), figure)
     typer.echo("pooled over each participant's trials: " + json.dumps(table.attrs.get("pooled", {})))
     if not json_out:
         for k, v in result.items():
