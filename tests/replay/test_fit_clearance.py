@@ -4,11 +4,15 @@ participant's."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
 
-from experiments.fit import CLEAR_GRID, FitSettings, _states, fit_trial, residuals, series
+from experiments.fit import CLEAR_GRID, FitSettings, TrialFit, _states, clearance_prior, fit_trial, residuals, series
+from experiments.fit_figures import recovery_figure
+from experiments.fit_recovery import pool_participants
 from experiments.simulate import _one_trial
 from model.params import DT, FieldConfig, ParticipantConfig, State
 
@@ -41,9 +45,31 @@ def test_residuals_vanish_at_the_true_parameters_and_clearance(clearance: float)
     assert (np.abs(residuals(s, c, settings, other)[:, 0, 0]) < 1e-6).sum() < exact.sum()
 
 
-def test_the_fitted_clearance_follows_the_participants() -> None:
-    fits = [fit_trial(_trial(_person(r0), 4)) for r0 in (0.7, 1.5)]
-    assert fits[0].clearance < fits[1].clearance
+@pytest.fixture(scope="module")
+def fits() -> list[TrialFit]:
+    """Two trials of a participant with a narrow clearance, one of one with a wide one."""
+    return [fit_trial(_trial(_person(0.7), 4)), fit_trial(_trial(_person(0.7), 5)), fit_trial(_trial(_person(1.5), 4))]
+
+
+def test_the_fitted_clearance_follows_the_participants(fits: list[TrialFit]) -> None:
+    assert fits[0].clearance < fits[2].clearance and fits[1].clearance < fits[2].clearance
     for f in fits:
         assert f.joint is not None and f.joint.shape == (len(CLEAR_GRID), *f.posterior.shape)
         assert f.joint.sum() == pytest.approx(1.0) and np.allclose(f.joint.sum(axis=0), f.posterior)
+
+
+def test_pooling_multiplies_the_trials_posteriors_with_the_clearances_prior_once(fits: list[TrialFit]) -> None:
+    pooled = pool_participants({("p", 1): fits[0], ("p", 2): fits[1]})["p"]
+    prior = clearance_prior(FitSettings().clearance_prior)
+    want = fits[0].joint * fits[1].joint / prior[:, None, None]
+    want /= want.sum()
+    assert pooled.joint == pytest.approx(want, abs=1e-12)
+    # Two trials' worth of evidence: the pooled 90 % interval of c0 is no wider than either trial's.
+    assert pooled.c0_hi - pooled.c0_lo <= min(f.c0_hi - f.c0_lo for f in fits[:2]) + 1e-9
+
+
+def test_recovery_figure_is_written(fits: list[TrialFit], tmp_path: Path) -> None:
+    rows = [{"participant_id": f"p{k}", "trial": 1, "psi": f.psi, "psi_lo90": f.psi_lo, "psi_hi90": f.psi_hi, "c0": f.c0,
+             "c0_lo90": f.c0_lo, "c0_hi90": f.c0_hi, "psi_true": -0.02 + 0.01 * k, "c0_true": -0.4 + 0.2 * k} for k, f in enumerate(fits)]  # fmt: skip
+    out = recovery_figure(pd.DataFrame(rows), {(f"p{k}", 1): f for k, f in enumerate(fits)}, tmp_path / "r.png", n_profiles=3)
+    assert out.stat().st_size > 10_000 and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
