@@ -5,8 +5,9 @@ docs/FIT.md gives the method and why. In short: the simulated participant's mode
 the heading it wanted at every tick of a pole task; the heading it turned to (the logged
 yaw) differs from that by an observation error, a von Mises with a uniform outlier share.
 The posterior is computed on a grid over (psi, c0) (a flat prior over the box), with the
-error's concentration marginalised over a grid of its own, and the log-likelihood
-tempered for the residuals' autocorrelation. a0 does not enter the participant's motion
+participant's clearance r0 (population prior) and the error's concentration marginalised
+over grids of their own, and the log-likelihood tempered for the residuals'
+autocorrelation. a0 does not enter the participant's motion
 (a keyboard avatar has no channel for acceptance) and is not fitted.
 """
 
@@ -37,7 +38,8 @@ HEADING_BINS = 720  # the clearance rule's table: 0.5 deg
 
 @dataclass(frozen=True)
 class FitSettings:
-    """The participant's parameters that are held at their population centres (docs/MODEL.md)."""
+    """The participant's parameters that are held at their population centres (docs/MODEL.md);
+    its clearance (`behaviour.personal_distance`) is not held but marginalised on CLEAR_GRID."""
 
     participant: ParticipantConfig = ParticipantConfig()
     field: FieldConfig = FieldConfig()
