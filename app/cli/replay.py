@@ -18,11 +18,20 @@ def replay(
     trial: int = typer.Option(..., "--trial", min=1, help="trial number (1, 2, ...)"),
     out: Optional[Path] = typer.Option(None, "--out", help="HTML file to write (default: replay-<participant>-trial<N>.html here)"),
     open_page: bool = typer.Option(False, "--open", help="open the page in the default browser"),
+    viser_out: Optional[Path] = typer.Option(
+        None, "--viser", help="also write viser's scene recording of the trial (.viser; docs/REPLAY.md says how to play it)"
+    ),
+    view: str = typer.Option("first-person", "--view", help="the recording's camera: first-person or top-down (with the participant's avatar)"),
 ) -> None:
     """Write the trial's replay: first-person and top-down views, a timeline with tasks and
-    events, and the robot's c, a, est_c, est_a synced to it, in one file with no network."""
+    events, and the robot's c, a, est_c, est_a synced to it, in one file with no network;
+    with --viser, also the trial as a viser scene recording."""
     from app.replay.page import render
+    from app.replay.recording import VIEWS
     from app.replay.trace import TraceError, trial_trace
+
+    if view not in VIEWS:
+        fail(f"--view {view!r}: one of {', '.join(VIEWS)}")
 
     log = open_log(source)
     try:
@@ -35,6 +44,14 @@ def replay(
     except OSError as e:
         fail(f"{path}: {e.strerror or e}")
     typer.echo(f"wrote {path} ({len(trace.t)} ticks of {participant} trial {trial}, {trace.condition})")
+    if viser_out is not None:
+        from app.replay.recording import record
+
+        try:
+            viser_out.write_bytes(record(trace, view))  # type: ignore[arg-type]
+        except OSError as e:
+            fail(f"{viser_out}: {e.strerror or e}")
+        typer.echo(f"wrote {viser_out} (viser scene recording, {view}, {trace.t[-1] - trace.t[0]:.1f} s)")
     if open_page:
         webbrowser.open(path.resolve().as_uri())
 

@@ -8,6 +8,7 @@ every frame, whatever the browser reports back.
 from __future__ import annotations
 
 import math
+from typing import Protocol
 
 import numpy as np
 import viser
@@ -87,11 +88,33 @@ def yaw_wxyz(yaw: float) -> tuple[float, float, float, float]:
     return (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
 
 
-class ParticipantScene:
-    """The field, the poles and the robot for one viser client."""
+class Camera(Protocol):
+    """What the scene writes to a camera: a client's `viser.CameraHandle`, or a recording's."""
 
-    def __init__(self, client: viser.ClientHandle, field: FieldConfig):
+    up_direction: object
+    near: float
+    far: float
+    fov: float
+    position: object
+    look_at: object
+
+    @property
+    def image_width(self) -> int: ...
+
+    @property
+    def image_height(self) -> int: ...
+
+
+class ParticipantScene:
+    """The field, the poles and the robot for one viser client.
+
+    The replay (app/replay/recording.py) builds the same scene on a recording server's
+    broadcast scene instead of a client's, with a camera that records its moves.
+    """
+
+    def __init__(self, client: "viser.ClientHandle | viser.ViserServer", field: FieldConfig, camera: "Camera | None" = None):
         self.client = client
+        self.camera: Camera = camera if camera is not None else client.camera  # type: ignore[union-attr]
         self.field = field
         sc = client.scene
         w, h = field.width, field.height
@@ -123,9 +146,9 @@ class ParticipantScene:
             self.obj = sc.add_box(
                 "/hai/robot/object", color=OBJECT_COLOR, dimensions=(OBJECT_SIZE,) * 3, position=object_position(field.object_offset)
             )
-            client.camera.up_direction = (0.0, 0.0, 1.0)
-            client.camera.near = 0.05
-            client.camera.far = 200.0
+            self.camera.up_direction = (0.0, 0.0, 1.0)
+            self.camera.near = 0.05
+            self.camera.far = 200.0
         self._target: str | None = None
         self._robot_visible = True
         self._robot_pose: Pose | None = None
@@ -162,7 +185,7 @@ class ParticipantScene:
             self._robot_pose = pose
 
     def set_camera(self, pose: Pose, face_offset: float) -> None:
-        cam = self.client.camera
+        cam = self.camera
         try:
             aspect = cam.image_width / max(cam.image_height, 1)
         except AssertionError:  # no camera report yet

@@ -78,7 +78,8 @@ def trial_trace(samples: pd.DataFrame, trials: pd.DataFrame, config: dict[str, A
     return Trace(
         participant_id=participant, trial=trial, condition=str(rows["condition"].iloc[0]), status=status,
         field={"width": field.get("width", 16.0), "height": field.get("height", 12.0), "poles": field.get("poles", {}),
-               "home": field.get("home", [0.0, 0.0])},
+               "home": field.get("home", [0.0, 0.0]),
+               **({"object_offset": field["object_offset"]} if "object_offset" in field else {})},
         view={"eye_height": EYE_HEIGHT, "fov_deg": HORIZONTAL_FOV_DEG, "pole_radius": POLE_RADIUS, "pole_height": POLE_HEIGHT},
         t=[float(v) for v in rows["t"]], tick=[int(v) for v in rows["tick"]],
         px=_col(rows, "px"), py=_col(rows, "py"), pyaw=_col(rows, "p_yaw"), pface=_col(rows, "p_face_yaw"),
