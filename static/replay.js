@@ -163,6 +163,8 @@
     const here = D.events.filter(([k]) => k === i).map(([, e]) => e);
     status.textContent = task ? `task ${task.task} of ${D.tasks.length}: ${task.target}${here.length ? " · " + here.join(", ") : ""}` : "";
     drawFirst(i); drawTop(i); drawMarks(i); drawPlot(i);
+    // The served page's 3D views follow (static/replay3d.js).
+    document.dispatchEvent(new CustomEvent("hai-replay-index", { detail: i }));
   }
 
   let last = null, acc = 0;
@@ -179,6 +181,7 @@
   }
   function setPlaying(on) {
     state.playing = on; play.textContent = on ? "Pause" : "Play";
+    document.dispatchEvent(new CustomEvent("hai-replay-playing", { detail: on }));
     if (on) { if (state.index >= n - 1) show(0); requestAnimationFrame(frame); }
   }
   play.addEventListener("click", () => setPlaying(!state.playing));

@@ -1,8 +1,11 @@
 """The replay page: one HTML document with the trial's trace as a JSON data block.
 
 Served to the experimenter (`/admin/participants/{id}/replay/{trial}`) it loads
-static/replay.js and replay.css (the pages' CSP allows no inline script); written as a
-file (`hai replay`) it inlines both, so it plays offline, e.g. as a paper's supplement.
+static/replay.js and replay.css (the pages' CSP allows no inline script) and shows the
+trial in 3D: viser's client in two frames, each playing the trial's viser recording
+(app/replay/recording.py), which static/replay3d.js keeps at the timeline's time; the 2D
+views are folded away below. Written as a file (`hai replay`) it inlines the script and
+style and draws the 2D views, so it plays offline, e.g. as a paper's supplement.
 """
 
 from __future__ import annotations
@@ -14,13 +17,21 @@ from app.replay.trace import Trace
 
 STATIC = Path(__file__).resolve().parents[2] / "static"
 
-_BODY = """<header class="rp-head"><h1>Replay: participant {pid}, trial {trial}</h1>
+_HEAD = """<header class="rp-head"><h1>Replay: participant {pid}, trial {trial}</h1>
 <p>{condition} &middot; {status} &middot; {rows} ticks ({seconds:.1f} s active time) &middot; from the log alone</p></header>
-<section class="rp-views">
+"""
+_VIEWS_2D = """<section class="rp-views">
   <figure><canvas id="rp-first" width="560" height="315" aria-label="first-person view"></canvas><figcaption>What the participant saw (first person)</figcaption></figure>
   <figure><canvas id="rp-top" width="420" height="315" aria-label="top-down view"></canvas><figcaption>Top-down: participant (blue), robot (grey), target (red)</figcaption></figure>
 </section>
-<section class="rp-timeline">
+"""
+_VIEWS_3D = """<section class="rp-views rp-3d">
+  <figure><iframe id="rp-viser-first" data-rp-viser src="{first}" width="560" height="315" title="first-person view (viser)"></iframe><figcaption>What the participant saw (first person, viser)</figcaption></figure>
+  <figure><iframe id="rp-viser-top" data-rp-viser src="{top}" width="420" height="315" title="top-down view (viser)"></iframe><figcaption>Top-down: participant (blue, with its view), robot, target (red)</figcaption></figure>
+  <p id="rp-3d-note" class="rp-status"></p>
+</section>
+"""
+_TIMELINE = """<section class="rp-timeline">
   <button id="rp-play" type="button">Play</button>
   <label>Speed <select id="rp-speed"><option>0.5</option><option selected>1</option><option>2</option><option>4</option><option>8</option></select>&times;</label>
   <span id="rp-time" class="rp-time">0.00 s</span>
@@ -37,18 +48,30 @@ def _data_block(trace: Trace) -> str:
     return '<script type="application/json" id="hai-replay-data">' + trace.model_dump_json().replace("</", "<\\/") + "</script>"
 
 
-def render(trace: Trace, *, offline: bool, static_url: str = "/static") -> str:
+def render(trace: Trace, *, offline: bool, static_url: str = "/static", viser_frames: tuple[str, str] | None = None) -> str:
+    """The page; `viser_frames` (served only): the URLs of the first-person and top-down players."""
     title = f"Replay {trace.participant_id} trial {trace.trial}"
-    body = _BODY.format(
+    body = _HEAD.format(
         pid=html.escape(trace.participant_id), trial=trace.trial, condition=html.escape(trace.condition),
-        status=html.escape(trace.status or "status unknown"), rows=len(trace.t), seconds=len(trace.t) * 0.05, last=len(trace.t) - 1,
+        status=html.escape(trace.status or "status unknown"), rows=len(trace.t), seconds=len(trace.t) * 0.05,
     )  # fmt: skip
+    timeline = _TIMELINE.format(last=len(trace.t) - 1)
+    if viser_frames is None:
+        body += _VIEWS_2D + timeline
+    else:
+        first, top = (html.escape(u, quote=True) for u in viser_frames)
+        body += (
+            _VIEWS_3D.format(first=first, top=top) + timeline
+            + f'<details class="rp-2d"><summary>2D views (as drawn in the offline file)</summary>{_VIEWS_2D}</details>'
+        )  # fmt: skip
     if offline:
         css = f"<style>{(STATIC / 'replay.css').read_text(encoding='utf-8')}</style>"
         js = f"<script>{(STATIC / 'replay.js').read_text(encoding='utf-8')}</script>"
     else:
         css = f'<link rel="stylesheet" href="{static_url}/replay.css">'
         js = f'<script src="{static_url}/replay.js"></script>'
+        if viser_frames is not None:
+            js += f'<script src="{static_url}/replay3d.js"></script>'
     return (
         f'<!doctype html>\n<html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title>'
         f'<meta name="viewport" content="width=device-width, initial-scale=1"><link rel="icon" href="data:,">{css}</head>'

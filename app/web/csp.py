@@ -42,8 +42,12 @@ STRICT_CSP = "; ".join(
 )
 
 
-@functools.lru_cache(maxsize=1)
-def viser_page_csp() -> str:
+# The experimenter's Replay page frames viser's client (the player below) from its own origin.
+REPLAY_PAGE_CSP = STRICT_CSP + "; frame-src 'self'"
+
+
+@functools.lru_cache(maxsize=2)
+def viser_page_csp(frame_ancestors: str = "'none'") -> str:
     """The participant page's policy: as strict as viser 1.x's client allows.
 
     Measured in Chromium (docs/RELIABILITY.md, Access): the client needs
@@ -55,6 +59,9 @@ def viser_page_csp() -> str:
     - data: for fetch (the WebAssembly and its HDR environment come as data: URLs),
       blob:/data: for its workers (the websocket runs in one) and images;
     - websockets to its own origin only ('self' covers ws:/wss: of the same host).
+
+    The Replay page's player (viser's client playing a recording) is the same client,
+    framed by the Replay page: `frame_ancestors` "'self'" (nothing else may frame it).
     """
     scripts = " ".join(("'self'", *viser_script_hashes(), "'wasm-unsafe-eval'", "'unsafe-eval'"))
     return "; ".join(
@@ -69,6 +76,7 @@ def viser_page_csp() -> str:
             "worker-src": "'self' blob: data:",
             "media-src": "'self' data: blob:",
             **_COMMON,
+            "frame-ancestors": frame_ancestors,
         }.items()
     )
 
