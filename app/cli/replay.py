@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import webbrowser
 from pathlib import Path
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 import typer
 
 from app.cli.common import fail
 from app.cli.logsource import open_log
+
+if TYPE_CHECKING:
+    from app.replay.trace import Trace
 
 
 def replay(
@@ -21,6 +24,7 @@ def replay(
     viser_out: Optional[Path] = typer.Option(
         None, "--viser", help="also write viser's scene recording of the trial (.viser; docs/REPLAY.md says how to play it)"
     ),
+    with_3d: bool = typer.Option(False, "--3d", help="the HTML file also shows the trial in 3D through viser's client (inlined; WebGL)"),
     view: str = typer.Option("first-person", "--view", help="the recording's camera: first-person or top-down (with the participant's avatar)"),
 ) -> None:
     """Write the trial's replay: first-person and top-down views, a timeline with tasks and
@@ -40,7 +44,7 @@ def replay(
         fail(str(e))
     path = out or Path(f"replay-{participant}-trial{trial}.html")
     try:
-        path.write_text(render(trace, offline=True), encoding="utf-8")
+        path.write_text(render(trace, offline=True, viser_docs=_players(trace) if with_3d else None), encoding="utf-8")
     except OSError as e:
         fail(f"{path}: {e.strerror or e}")
     typer.echo(f"wrote {path} ({len(trace.t)} ticks of {participant} trial {trial}, {trace.condition})")
@@ -54,6 +58,12 @@ def replay(
         typer.echo(f"wrote {viser_out} (viser scene recording, {view}, {trace.t[-1] - trace.t[0]:.1f} s)")
     if open_page:
         webbrowser.open(path.resolve().as_uri())
+
+
+def _players(trace: "Trace") -> tuple[str, str]:
+    from app.replay.recording import record_html
+
+    return record_html(trace, "first-person"), record_html(trace, "top-down")
 
 
 def register(app: typer.Typer) -> None:

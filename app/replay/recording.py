@@ -20,12 +20,14 @@ import contextlib
 import io
 import math
 import threading
-from typing import Literal
+from collections.abc import Callable
+from typing import Literal, TypeVar
 
 import numpy as np
 import viser
 import viser.transforms as vtf
 from viser import _messages
+from viser.infra import StateSerializer
 
 from app.live.view import EYE_HEIGHT, H_FOV, ParticipantScene, horizontal_to_vertical_fov, yaw_wxyz
 from app.replay.trace import Trace
@@ -33,6 +35,7 @@ from model.geometry import Pose
 from model.params import FieldConfig
 from model.protocol import OBJECT
 
+T = TypeVar("T")
 View = Literal["first-person", "top-down"]
 VIEWS: tuple[View, ...] = ("first-person", "top-down")
 
@@ -123,6 +126,15 @@ class _Avatar:
 
 def record(trace: Trace, view: View = "first-person") -> bytes:
     """The trial as a `.viser` recording of `view` (see the module docstring)."""
+    return _recorded(trace, view, lambda serializer: serializer.serialize())
+
+
+def record_html(trace: Trace, view: View = "first-person") -> str:
+    """The same recording inside viser's client, as one HTML document that plays offline (viser's `as_html`)."""
+    return _recorded(trace, view, lambda serializer: serializer.as_html())
+
+
+def _recorded(trace: Trace, view: View, finish: Callable[[StateSerializer], T]) -> T:
     if view not in VIEWS:
         raise ValueError(f"unknown view {view!r} (one of {', '.join(VIEWS)})")
     field = _field(trace)
@@ -131,13 +143,13 @@ def record(trace: Trace, view: View = "first-person") -> bytes:
         with contextlib.redirect_stdout(io.StringIO()):
             server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
         try:
-            return _record_on(server, trace, field, view)
+            return finish(_record_on(server, trace, field, view))
         finally:
             with contextlib.redirect_stdout(io.StringIO()):
                 server.stop()
 
 
-def _record_on(server: viser.ViserServer, trace: Trace, field: FieldConfig, view: View) -> bytes:
+def _record_on(server: viser.ViserServer, trace: Trace, field: FieldConfig, view: View) -> StateSerializer:
     serializer = server.get_scene_serializer()
     camera = RecordedCamera(server)
     scene = ParticipantScene(server, field, camera=camera)
@@ -165,4 +177,4 @@ def _record_on(server: viser.ViserServer, trace: Trace, field: FieldConfig, view
                 scene.set_camera(Pose(x, y, yaw), face - yaw)
     # Hold the last frame for one tick, so the recording's duration covers it.
     serializer.insert_sleep(0.05)
-    return serializer.serialize()
+    return serializer

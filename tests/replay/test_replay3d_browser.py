@@ -5,21 +5,17 @@ twice (first person, top-down), plays the trial's recording and follows the page
 from __future__ import annotations
 
 import html
-import io
 import time
 from typing import Any
 
 import httpx
 import numpy as np
 import pytest
-from PIL import Image
 
 from hai_server import ServerProcess
-from replay_checks import check_replay_page, save_screenshot
+from replay_checks import FRAMES, check_3d_views_follow, check_replay_page, save_screenshot, settled
 
 pytestmark = pytest.mark.browser
-
-FRAMES = ("#rp-viser-first", "#rp-viser-top")
 
 
 def _drive_short_trial(server: ServerProcess, browser: Any, pid: str) -> None:
@@ -42,28 +38,10 @@ def _drive_short_trial(server: ServerProcess, browser: Any, pid: str) -> None:
     page.close()
 
 
-def _pixels(page: Any, selector: str) -> np.ndarray:
-    return np.asarray(Image.open(io.BytesIO(page.locator(selector).screenshot())).convert("RGB"), dtype=np.int16)
-
-
-def _settled(page: Any, selector: str, timeout: float = 90.0) -> np.ndarray:
-    """The frame's pixels once two screenshots 0.5 s apart agree (software WebGL on a loaded
-    machine can take tens of seconds to compile the scene's shaders)."""
-    deadline = time.monotonic() + timeout
-    last = _pixels(page, selector)
-    while time.monotonic() < deadline:
-        page.wait_for_timeout(500)
-        now = _pixels(page, selector)
-        if np.array_equal(now, last):
-            return now
-        last = now
-    raise AssertionError(f"{selector} still changing after {timeout} s")
-
-
 def test_replay_page_plays_the_trial_in_viser_and_follows_the_timeline(start_server: Any, browser: Any) -> None:
     server = start_server()
     _drive_short_trial(server, browser, "rp3d")
-    ctx = browser.new_context(viewport={"width": 1020, "height": 1100})
+    ctx = browser.new_context(viewport={"width": 1020, "height": 900})
     page = ctx.new_page()
     errors: list[str] = []
     page.on("pageerror", lambda e: errors.append(str(e)))
@@ -73,33 +51,12 @@ def test_replay_page_plays_the_trial_in_viser_and_follows_the_timeline(start_ser
     page.click("button[type=submit]")
     page.wait_for_url(server.base_url + "/admin")
     page.goto(f"{server.base_url}/admin/participants/rp3d/replay/1")
-    # Both players loaded their recordings and were put at the timeline's start.
-    page.wait_for_function("() => window.__replay3d && window.__replay3d.views.every((v) => v.shown === 0)", timeout=60_000)
-    start = {f: _settled(page, f) for f in FRAMES}
-    for f, px in start.items():
-        # Rendered by WebGL, not blank: many distinct colours, not one fill.
-        assert len(np.unique(px.reshape(-1, 3), axis=0)) > 50, f
-        assert px.std() > 10, f
-    n = page.evaluate("() => Number(document.getElementById('rp-scrub').max) + 1")
-    box = page.locator("#rp-scrub").bounding_box()
-    page.mouse.click(box["x"] + 0.8 * box["width"], box["y"] + box["height"] / 2)
-    i = page.evaluate("() => window.__replay.index")
-    assert i > 0.7 * n
-    page.wait_for_function(f"() => window.__replay3d.views.every((v) => v.shown === {i})", timeout=10_000)
-    for f in FRAMES:
-        moved = _settled(page, f)
-        assert np.abs(moved - start[f]).max(axis=2).__gt__(40).mean() > 0.01, f"{f} did not change when scrubbing"
-    # viser's time field is at the page's time (its own playback bar is hidden: one timeline).
-    t = page.evaluate("() => window.__replay.t - JSON.parse(document.getElementById('hai-replay-data').textContent).t[0]")
-    for f in FRAMES:
-        value = page.frame_locator(f).locator("input.mantine-NumberInput-input").input_value()
-        assert abs(float(value) - t) < 0.06, (value, t)
-        assert not page.frame_locator(f).locator(".mantine-Slider-root").is_visible()
+    start = check_3d_views_follow(page)
     save_screenshot(page, "replay.png")
     # Scrubbing back to the start brings the first view back to where it began.
     page.evaluate("() => window.__replay.seek(0)")
     page.wait_for_function("() => window.__replay3d.views.every((v) => v.shown === 0)", timeout=10_000)
-    back = _settled(page, FRAMES[0])
+    back = settled(page, FRAMES[0])
     assert (np.abs(back - start[FRAMES[0]]).max(axis=2) > 40).mean() < 0.01
     # The 2D player below still plays (timeline, plots, the folded 2D views).
     check_replay_page(page)
@@ -114,7 +71,7 @@ def test_the_player_and_the_recordings_are_the_experimenters_only(start_server: 
     for path in ("/admin/replay-player", "/admin/participants/rp3e/replay/1/first-person.viser"):
         r = c.get(path)
         assert r.status_code in (303, 401, 403), (path, r.status_code)
-        assert b"viser" not in r.content.lower() or r.status_code != 200
+        assert "<title>Viser</title>" not in r.text and b"durationSeconds" not in r.content
     auth = {"Authorization": f"Bearer {server.admin_token}"}
     r = c.get("/admin/replay-player", headers=auth)
     assert r.status_code == 200 and "<title>Viser</title>" in r.text

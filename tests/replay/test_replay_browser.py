@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from app.cli.main import app
 from experiments.simulate import simulate_experiment
-from replay_checks import check_replay_page
+from replay_checks import check_3d_views_follow, check_replay_page, save_screenshot
 
 pytestmark = pytest.mark.browser
 
@@ -29,6 +29,26 @@ def test_replay_file_of_a_simulated_trial(browser: Any, tmp_path: Path) -> None:
     page.on("request", lambda req: None if req.url.startswith(("file:", "data:")) else errors.append(f"fetched {req.url}"))
     page.goto(out.as_uri())
     check_replay_page(page, screenshot="replay-simulated.png")
+    assert errors == []
+    page.close()
+
+
+def test_replay_file_with_3d_views_plays_offline_in_viser(browser: Any, tmp_path: Path) -> None:
+    """`--3d`: the file also carries viser's client twice, each with its recording, and the
+    timeline drives both, still with nothing fetched."""
+    export = simulate_experiment(tmp_path / "export", trials_per_condition=[1], conditions=["psi=0.01"], participants=1, seed=3, progress=False, workers=1)
+    out = tmp_path / "replay3d.html"
+    r = CliRunner().invoke(app, ["replay", str(export), "--participant", "sim-001", "--trial", "1", "--out", str(out), "--3d"])
+    assert r.exit_code == 0, r.output
+    page = browser.new_page(viewport={"width": 1020, "height": 900})
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.on("request", lambda req: None if req.url.startswith(("file:", "data:", "blob:", "about:")) else errors.append(f"fetched {req.url}"))
+    page.goto(out.as_uri())
+    check_3d_views_follow(page)
+    save_screenshot(page, "replay-3d-offline.png")
+    page.evaluate("() => window.__replay.seek(0)")
+    check_replay_page(page)
     assert errors == []
     page.close()
 

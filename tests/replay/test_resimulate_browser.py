@@ -88,7 +88,7 @@ def test_browser_driven_trials_resimulate_exactly(start_server: Any, browser: An
     errors: list[str] = []
     page.on("pageerror", lambda e: errors.append(str(e)))
     page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)  # a CSP refusal is logged here
-    check_replay_page(page, screenshot="replay.png")
+    check_replay_page(page, screenshot="replay-resimulated.png")
     assert "psi=0.01" in page.inner_text(".rp-head") and errors == []
     page.goto(f"{server.base_url}/admin/participants/resim-model/replay/7")
     assert "no rows for participant 'resim-model' trial 7" in page.inner_text("main")

@@ -3,11 +3,17 @@
 from __future__ import annotations
 
 import hashlib
+import io
 import os
+import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from PIL import Image
+
 CANVASES = ("rp-first", "rp-top", "rp-plot", "rp-marks")
+FRAMES = ("#rp-viser-first", "#rp-viser-top")  # the 3D views: viser's client, framed
 
 
 def canvas_hashes(page: Any) -> dict[str, str]:
@@ -71,3 +77,49 @@ def check_replay_page(page: Any, screenshot: str | None = None) -> dict[str, Any
     page.wait_for_timeout(300)
     assert page.evaluate("() => window.__replay.index") == played  # paused
     return {"n": n, "played": played}
+
+
+def pixels(page: Any, selector: str) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(page.locator(selector).screenshot())).convert("RGB"), dtype=np.int16)
+
+
+def settled(page: Any, selector: str, timeout: float = 90.0) -> np.ndarray:
+    """The frame's pixels once two screenshots 0.5 s apart agree (software WebGL on a loaded
+    machine can take tens of seconds to compile the scene's shaders)."""
+    deadline = time.monotonic() + timeout
+    last = pixels(page, selector)
+    while time.monotonic() < deadline:
+        page.wait_for_timeout(500)
+        now = pixels(page, selector)
+        if np.array_equal(now, last):
+            return now
+        last = now
+    raise AssertionError(f"{selector} still changing after {timeout} s")
+
+
+def check_3d_views_follow(page: Any) -> dict[str, np.ndarray]:
+    """Both viser players render the trial (not blank), and a mouse scrub to 80 % of the
+    timeline moves both and puts viser's own time at the page's; returns the views at the start."""
+    page.wait_for_function("() => window.__replay3d && window.__replay3d.views.every((v) => v.shown === 0)", timeout=90_000)
+    start = {f: settled(page, f) for f in FRAMES}
+    for f, px in start.items():
+        # Rendered by WebGL, not blank: many distinct colours, not one fill.
+        assert len(np.unique(px.reshape(-1, 3), axis=0)) > 50, f
+        assert px.std() > 10, f
+    n = page.evaluate("() => Number(document.getElementById('rp-scrub').max) + 1")
+    box = page.locator("#rp-scrub").bounding_box()
+    page.mouse.click(box["x"] + 0.8 * box["width"], box["y"] + box["height"] / 2)
+    i = page.evaluate("() => window.__replay.index")
+    assert i > 0.7 * n
+    page.wait_for_function(f"() => window.__replay3d.views.every((v) => v.shown === {i})", timeout=10_000)
+    for f in FRAMES:
+        moved = settled(page, f)
+        changed = (np.abs(moved - start[f]).max(axis=2) > 40).mean()
+        assert changed > 0.01, f"{f} did not change when scrubbing ({changed:.4f} of its pixels)"
+    # viser's time field is at the page's time; its own playback bar is hidden (one timeline).
+    t = page.evaluate("() => window.__replay.t - JSON.parse(document.getElementById('hai-replay-data').textContent).t[0]")
+    for f in FRAMES:
+        value = page.frame_locator(f).locator("input.mantine-NumberInput-input").input_value()
+        assert abs(float(value) - t) < 0.06, (value, t)
+        assert not page.frame_locator(f).locator(".mantine-Slider-root").is_visible()
+    return start
