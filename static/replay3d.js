@@ -44,9 +44,11 @@
   // state.followMs: each move re-renders two WebGL views on this page's own thread, so
   // following every tick where the GPU is slow would starve the timeline's animation
   // frames (and the timeline keeps time). The interval is four times what the last move
-  // held the thread up (to the second animation frame after it), at least 200 ms; a move that held
-  // it up longer than SLOW_MS (software WebGL, e.g. headless Chromium) means the views
-  // catch up on pause instead, and the status line says so.
+  // held the thread up (to the second animation frame after it), at least 200 ms. A move
+  // that held it up longer than SLOW_MS (software WebGL, e.g. headless Chromium) means
+  // the views are set aside while playing (content-visibility: even an idle viser renders
+  // a frame a second, which there costs a third of the thread) and catch up on pause;
+  // the note under them says so. A stale 3D view beside a moving timeline would mislead.
   const SLOW_MS = 250;
   state.followMs = 200;
   state.slow = false;
@@ -75,10 +77,20 @@
     state.index = ev.detail;
     schedule();
   });
-  // Play/Pause (button, space bar, the end of the trial): a pause brings slow views to the tick.
-  document.addEventListener("hai-replay-playing", (ev) => setTimeout(() => {
+  function setAside(on) {
+    document.querySelectorAll(".rp-3d figure").forEach((f) => {
+      if (on) {
+        const r = f.getBoundingClientRect();
+        f.style.containIntrinsicSize = `${r.width}px ${r.height}px`;
+        f.style.contentVisibility = "hidden";
+      } else f.style.contentVisibility = "";
+    });
     const note = document.getElementById("rp-3d-note");
-    if (note) note.textContent = ev.detail && state.slow ? "The 3D views follow on pause: this browser renders them slowly." : "";
+    if (note) note.textContent = on ? "3D views set aside while playing: this browser renders WebGL slowly. They show the tick on pause." : "";
+  }
+  // Play/Pause (button, space bar, the end of the trial).
+  document.addEventListener("hai-replay-playing", (ev) => setTimeout(() => {
+    setAside(ev.detail && state.slow);
     schedule();
   }, 0));
   // Until each player has loaded its recording (and has a time field), keep trying.

@@ -60,6 +60,11 @@ def test_replay_page_plays_the_trial_in_viser_and_follows_the_timeline(start_ser
     assert (np.abs(back - start[FRAMES[0]]).max(axis=2) > 40).mean() < 0.01
     # The 2D player below still plays (timeline, plots, the folded 2D views).
     check_replay_page(page)
+    # Paused again, the 3D views are shown (also where slow WebGL set them aside) at the paused tick.
+    page.wait_for_function(
+        "() => window.__replay3d.views.every((v) => v.shown === window.__replay.index && v.frame.closest('figure').style.contentVisibility === '')",
+        timeout=10_000,
+    )
     assert errors == [], errors
     ctx.close()
 
