@@ -36,6 +36,8 @@ def replay(
 
     if view not in VIEWS:
         fail(f"--view {view!r}: one of {', '.join(VIEWS)}")
+    if viser_out is None and view != VIEWS[0]:
+        fail("--view is the camera of the --viser recording: give --viser FILE.viser too")
 
     log = open_log(source)
     try:

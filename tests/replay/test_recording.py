@@ -107,3 +107,5 @@ def test_an_unknown_view_is_a_clear_error(export: Path, tmp_path: Path) -> None:
     r = CliRunner().invoke(app, ["replay", str(export), "--participant", "sim-001", "--trial", "1", "--out", str(tmp_path / "r.html"), "--viser", str(tmp_path / "x.viser"), "--view", "side"])
     assert r.exit_code == 2 and "--view 'side': one of first-person, top-down" in r.output
     assert not (tmp_path / "x.viser").exists()
+    r = CliRunner().invoke(app, ["replay", str(export), "--participant", "sim-001", "--trial", "1", "--out", str(tmp_path / "r.html"), "--view", "top-down"])
+    assert r.exit_code == 2 and "give --viser FILE.viser too" in r.output and not (tmp_path / "r.html").exists()
