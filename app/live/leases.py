@@ -17,7 +17,10 @@ served by one of them at a time, the holder of their lease (`app/store/leases.py
 
 A process that could not renew its leases for ``lease_seconds`` - 1 s (it was frozen,
 or the database was unreachable) logs no further rows for anyone (`valid`), because
-another server may have taken them over; a lease it finds lost ends its session here.
+another server may have taken them over: each running phase pauses at its next tick and
+holds that pause row back (`LiveSession.fence`). The next renewal that finds a lease still
+ours commits the row and the participant may continue; a lease found lost ends the session
+here, dropping the row (the other server has the participant from the last committed row).
 
 On SQLite there is nothing to share: one server per data folder is enforced by the
 folder's lock file (`app/store/folder_lock.py`), so this process is the sole holder of
@@ -62,6 +65,8 @@ class Leases:
         self.handovers = 0
         self.takeovers = 0
         self.shared = not runtime.settings.is_sqlite  # several processes may serve one database
+        if self.shared and runtime.store.writer is not None:
+            runtime.store.writer.fence(self.owner)
         self._claimed_at: dict[str, float] = {}
         self._handing: dict[str, asyncio.Event] = {}
         self._task: asyncio.Task[None] | None = None
@@ -134,8 +139,15 @@ class Leases:
                 self._valid_until = t0 + self.ttl - FENCE_MARGIN_S
             for pid in list(self.rt.sessions):
                 if pid not in held and pid not in self._handing and self._claimed_at.get(pid, 0.0) < t0:
-                    log.error("participant %s: this server lost their lease (stalled > %.0f s); ending the session here", pid, self.ttl)
+                    s = self.rt.sessions.get(pid)
+                    dropped = " and dropping its held pause row" if s is not None and s.fenced is not None else ""
+                    log.error("participant %s: this server lost their lease (stalled > %.0f s); ending the session here%s", pid, self.ttl, dropped)
                     await self.rt.release_session(pid, flush=False)
+                elif renew and pid in held:
+                    s = self.rt.sessions.get(pid)
+                    if s is not None and s.fenced is not None:
+                        log.warning("participant %s: lease renewed after a stall; the phase stays paused", pid)
+                        s.unfence()
             for pid, mode in held.items():
                 if mode is not None and pid not in self._handing:
                     self._handing[pid] = asyncio.Event()

@@ -204,7 +204,7 @@ class Runtime:
         """Enter / Start / Continue on the page: the ticks begin once the start is committed."""
         if (s.task is not None and not s.task.done()) or s.committing is not None:
             return False  # still finishing the pause tick, or a move waits for the database
-        if self.storage == "unavailable":
+        if self.storage == "unavailable" or s.fenced is not None or not self.leases.valid():
             s.send_screen("storage")
             return False
         try:
@@ -403,7 +403,7 @@ class Runtime:
             "leases": {"owner": self.leases.owner, "handed_over": self.leases.handovers, "taken_over": self.leases.takeovers},
             "writer": None if w is None else {"commits": w.commits, "rows": w.rows_written, "errors": w.errors,
                                                 "max_commit_ms": round(w.max_commit_ms, 2), "pending_rows": w.pending_rows(),
-                                                "rows_refused": w.rows_refused, "last_error": w.last_error},  # fmt: skip
+                                                "rows_refused": w.rows_refused, "rows_fenced": w.rows_fenced, "last_error": w.last_error},  # fmt: skip
         }
 
     def reset_stats(self) -> None:

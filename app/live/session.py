@@ -85,6 +85,9 @@ class LiveSession:
     retired_tabs: list[str] = dc_field(default_factory=list)  # taken over: their view is refused
     storage_down: bool = False  # the page shows the storage screen
     lease_valid: Callable[[], bool] = lambda: True  # False: another server may serve them now
+    # A stale lease's pause row (and the tick's transition), held until the lease is known:
+    # another server may serve this participant by now (`fence`).
+    fenced: "tuple[tuple[Any, ...], Transition | None] | None" = None
     key_pending: float | None = None  # a key change not yet on its way to the view (monotonic s)
     key_frame_at: float | None = None  # when the first frame after it was pushed
     key_on_keys: bool = True  # whether that key change pushed the camera itself
@@ -181,6 +184,34 @@ class LiveSession:
             self.post(progress_message(self.flow))
         return False
 
+    def fence(self, t: float) -> None:
+        """This server's lease went stale mid-phase (a frozen process, an unreachable database):
+        the phase pauses at this tick, but its row and any move it makes wait in `fenced`,
+        for another server may already have taken the participant over. The next renewal
+        that finds the lease still ours commits them (`unfence`); a lost lease drops them with
+        the session. The page shows the storage screen meanwhile."""
+        self.task = None
+        self.flow.request_pause()
+        res = self.flow.tick(t, time.time())
+        tr = res.transition
+        if tr is not None and not tr.ops:
+            self.apply(tr)  # the pause itself: memory only
+            tr = None
+        self.fenced = (res.row, tr)
+        self.send_screen()
+
+    def unfence(self) -> None:
+        """The lease was renewed and is still ours: the held pause row goes to the writer."""
+        if self.fenced is None:
+            return
+        row, tr = self.fenced
+        self.fenced = None
+        self.store.append(row)
+        if tr is not None:
+            self.carry_out(tr)
+        else:
+            self.send_screen()
+
     def halt(self) -> None:
         """The tick loop failed: stop without a row, as if paused."""
         self.task = None
@@ -250,7 +281,7 @@ class LiveSession:
         return ms, wire_ms, self.key_on_keys
 
     def send_screen(self, override: str | None = None) -> None:
-        if override is None and self.storage_down and self.flow.status is not SessionStatus.RUNNING:
+        if override is None and (self.storage_down or self.fenced is not None) and self.flow.status is not SessionStatus.RUNNING:
             override = "storage"
         self.post(screen_message(self.flow, override))
 

@@ -50,8 +50,8 @@ async def run_ticker(s: LiveSession, t0: float, frames_per_tick: int, stats: Tic
                 k += 1
                 continue
             if not s.lease_valid():
-                log.error("participant %s: this server's lease is stale; no more rows from here", s.pid)
-                s.task = None
+                log.error("participant %s: this server's lease is stale; pausing, the pause row held back", s.pid)
+                s.fence(deadline)
                 return
             late = now - deadline
             if late >= DT:

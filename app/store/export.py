@@ -207,13 +207,30 @@ def _trials(ph: pd.DataFrame, s: pd.DataFrame, tel: pd.DataFrame) -> pd.DataFram
                 "n_reached": _count_events(ev, "reached"),
                 "n_skipped": _count_events(ev, "skipped"),
                 "n_interrupted": _interrupted_tasks(g),
-                "n_pauses": _count_events(ev, "resumed"),
+                "n_pauses": _pause_episodes(g),
                 "n_focus_lost": _count_events(ev, "focus_lost"),
                 "missed_ticks": missed,
                 **_telemetry(reported.get((r.participant_id, int(r.trial)), {})),
             }
         )
     return pd.DataFrame(rows, columns=[*TRIAL_COLUMNS, *TRIAL_EXTRA_COLUMNS])  # the extras include the telemetry
+
+
+# A pause that comes less than a second of running after the previous resume is part of
+# the same interruption: rapid reconnect/start cycles (a flaky network, a page reloaded
+# over and over) are one pause to the experimenter, while every `paused` and `resumed`
+# row stays in samples.csv (docs/DATA.md).
+PAUSE_MERGE_TICKS = 20
+
+
+def _pause_episodes(g: pd.DataFrame | None) -> int:
+    """trials.csv's `n_pauses`: the trial's interruptions, rapid repeats counted once."""
+    if g is None or g.empty:
+        return 0
+    resumed = np.sort(g.loc[g["event"].str.contains(event_pattern("resumed"), regex=True), "tick"].to_numpy())
+    if len(resumed) == 0:
+        return 0
+    return int(len(resumed) - np.count_nonzero(np.diff(resumed) < PAUSE_MERGE_TICKS))
 
 
 def _interrupted_tasks(g: pd.DataFrame | None) -> int:

@@ -12,7 +12,7 @@ import os
 import socket
 from dataclasses import dataclass
 
-from sqlalchemy import Connection, text
+from sqlalchemy import Connection, bindparam, text
 
 from app.store.engine import now_sql
 
@@ -100,3 +100,10 @@ def refuse(conn: Connection, owner: str, pid: str) -> None:
         text("UPDATE leases SET wanted_by = NULL, want_mode = NULL, answer = 'refused' WHERE owner = :o AND participant_id = :p"),
         {"o": owner, "p": pid},
     )
+
+
+def held_for_write(conn: Connection, owner: str, pids: list[str]) -> set[str]:
+    """Of `pids`, those whose lease `owner` holds, locked against a take-over until the
+    transaction ends (PostgreSQL's FOR SHARE): rows written in it are the holder's."""
+    stmt = text("SELECT participant_id FROM leases WHERE owner = :o AND participant_id IN :pids FOR SHARE")
+    return {r[0] for r in conn.execute(stmt.bindparams(bindparam("pids", expanding=True)), {"o": owner, "pids": pids})}

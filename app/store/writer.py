@@ -4,6 +4,12 @@
 An operation commits in the same transaction as the rows appended before it, and its
 future says, once committed, whether it changed the database (its compare-and-set held).
 
+With several servers on one database (PostgreSQL) a commit writes only the rows and
+flow operations of participants whose lease this process still holds, checked and locked in
+the same transaction (`fence`): a server that was frozen, or cut off from the database,
+past its lease cannot write into a trial another server has taken over since. What it
+held back is dropped with an error naming the participant (docs/DEPLOYMENT.md).
+
 A commit that fails (full disk, a lock held past the busy timeout, a read-only or
 vanished folder) is never given up: its rows and operations go back to the front of the
 queue and are retried, with a growing pause, until they commit. Meanwhile the writer
@@ -25,7 +31,9 @@ from typing import Any, Literal
 import numpy as np
 from sqlalchemy import Connection, Engine
 
+from app.flow.ops import Op
 from app.store.engine import insert_ignore_sql, insert_rows, is_transient
+from app.store.leases import held_for_write
 from experiments.schema import SAMPLE_COLUMNS
 
 log = logging.getLogger(__name__)
@@ -69,6 +77,8 @@ class SampleWriter:
         self.fatal = False  # the last failure was not a passing lock (full disk, read-only, I/O error)
         self.last_error = ""
         self._in_flight = 0  # rows of the commit being attempted
+        self._fence_owner: str | None = None
+        self.rows_fenced = 0  # rows of participants another server took over: not written, logged
         self._commit_started: float | None = None
         self._thread = threading.Thread(target=self._run, name="hai-sample-writer", daemon=True)
         self._thread.start()
@@ -92,6 +102,10 @@ class SampleWriter:
         if urgent:
             self._wake.set()
         return fut
+
+    def fence(self, owner: str) -> None:
+        """From now on, write only for participants whose lease `owner` holds (PostgreSQL)."""
+        self._fence_owner = owner
 
     def pending_rows(self) -> int:
         return len(self._rows) + self._in_flight
@@ -180,20 +194,50 @@ class SampleWriter:
                             fut.set_exception(WriterError(f"storage unavailable at shutdown: {self.last_error}"))
                 return
 
+    def _holder_check(self, conn: Connection, rows: list[Row], queued: list[_Queued]) -> set[str] | None:
+        """The participants this commit may write for (None: all; SQLite has one server)."""
+        if self._fence_owner is None:
+            return None
+        # The flow's operations are the holder's; the others (an external ID from a link
+        # opened on any server) are not tied to who runs the trial.
+        pids = sorted({r[0] for r in rows} | {op.participant_id for _, op, _ in queued if isinstance(op, Op)})
+        return held_for_write(conn, self._fence_owner, pids) if pids else set()
+
+    def _insert(self, conn: Connection, rows: list[Row], keep: set[str] | None) -> int:
+        if keep is not None:
+            lost: dict[str, int] = {}
+            for r in rows:
+                if r[0] not in keep:
+                    lost[r[0]] = lost.get(r[0], 0) + 1
+            for pid, n in lost.items():
+                log.error("participant %s: %d sample rows not written: another server holds their lease "
+                          "(this one stalled past it; that server continues from the last committed row)", pid, n)  # fmt: skip
+            rows = [r for r in rows if r[0] in keep] if lost else rows
+        if rows:
+            insert_rows(conn, INSERT_SAMPLE, rows)
+        return len(rows)
+
     def _commit(self, rows: list[Row], queued: list[_Queued]) -> bool:
         t0 = time.perf_counter()
         self._commit_started = time.monotonic()
         try:
             results = []
             with self._engine.begin() as conn:
-                start = 0
+                keep = self._holder_check(conn, rows, queued)
+                start = written = 0
                 for at, op, _ in queued:
                     if at > start:
-                        insert_rows(conn, INSERT_SAMPLE, rows[start:at])
+                        written += self._insert(conn, rows[start:at], keep)
                         start = at
-                    results.append(True if op is None else self._apply(conn, op))
+                    if op is None:
+                        results.append(True)
+                    elif keep is None or not isinstance(op, Op) or op.participant_id in keep:
+                        results.append(self._apply(conn, op))
+                    else:
+                        log.error("participant %s: %s not applied: another server holds their lease", op.participant_id, type(op).__name__)
+                        results.append(False)
                 if start < len(rows):
-                    insert_rows(conn, INSERT_SAMPLE, rows[start:])
+                    written += self._insert(conn, rows[start:], keep)
         except Exception as e:  # noqa: BLE001 - every failure is retried; nothing is given up
             self.errors += 1
             first = self.failing_since is None
@@ -212,7 +256,9 @@ class SampleWriter:
             log.warning("storage: writing again after %.1f s; %d rows committed", time.monotonic() - self.failing_since, len(rows))
         self.failing_since, self.fatal, self.last_error = None, False, ""
         self.commits += 1
-        self.rows_written += len(rows)
+        self.rows_written += written
+        if written < len(rows):
+            self.rows_fenced += len(rows) - written
         with self._lock:
             self._in_flight = 0
         for (_, _, fut), applied in zip(queued, results):

@@ -147,3 +147,29 @@ def test_a_viser_proxy_flood_is_closed_and_the_others_miss_no_tick(start_server)
         c.close()
     assert connected == before, f"missed ticks of the walking participants when the view connected: {before} -> {connected}"
     assert after == before, f"missed ticks of the walking participants during the flood: {before} -> {after}"
+
+
+def test_rapid_reconnect_and_start_cycles_are_one_interruption(server: ServerProcess, tmp_path) -> None:
+    # A page reloaded over and over mid-trial (within the per-token connect burst): every
+    # cycle pauses and resumes the trial, and samples.csv keeps each of those rows, but
+    # trials.csv counts one interruption, not one per cycle (docs/DATA.md, n_pauses).
+    import csv
+
+    p = server.add_participant("recycle", "--no-familiarization", "--no-practice", "--conditions", "psi=0.005")
+    cycles = 8
+    for i in range(cycles):
+        with KeyClient(server.ws_url, p.path) as c:
+            c.wait_for(type="screen", screen="instructions" if i == 0 else "paused")
+            c.start()
+            c.wait_for(type="screen", screen="running")
+        time.sleep(0.1)
+    time.sleep(0.6)
+    rows = server.samples(p.id)
+    resumed = [r["tick"] for r in rows if "resumed" in r["event"]]
+    assert len(resumed) == cycles - 1 and sum("paused" in r["event"] for r in rows) == cycles
+    assert max(b - a for a, b in zip(resumed, resumed[1:])) < 20, f"a cycle ran a second or more: resumes at ticks {resumed}"
+    out = tmp_path / "export"
+    server.cli("export", "--out", str(out), "--data", str(server.data_dir))
+    with open(out / "trials.csv", newline="") as f:
+        trial = next(t for t in csv.DictReader(f) if t["participant_id"] == "recycle")
+    assert int(trial["n_pauses"]) == 1

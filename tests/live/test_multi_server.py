@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import random
+import signal
 import threading
 import time
 from pathlib import Path
@@ -222,3 +223,72 @@ def test_a_second_tab_on_another_server_is_refused_under_the_refuse_rule(pg_url:
     rows = b.query("SELECT tick, event FROM samples WHERE participant_id = 'REF' ORDER BY tick")
     assert rows and rows[-1]["event"] == "paused"
     assert a.stats()["leases"]["handed_over"] == 1
+
+
+def _freeze(srv: ServerProcess, seconds: float) -> None:
+    """SIGSTOP for `seconds`: the server can renew no lease meanwhile (as if the database were unreachable)."""
+    assert srv.proc is not None
+    srv.proc.send_signal(signal.SIGSTOP)
+    try:
+        time.sleep(seconds)
+    finally:
+        srv.proc.send_signal(signal.SIGCONT)
+
+
+def test_a_server_whose_lease_went_stale_pauses_and_logs_the_pause_only_if_it_kept_the_lease(pg_url: str, start_server, tmp_path: Path) -> None:
+    a = start_server(env=LEASE, data_dir=tmp_path / "a", database_url=pg_url)
+    b = start_server(env=LEASE, data_dir=tmp_path / "b", database_url=pg_url)
+
+    # Frozen past the lease with nobody else asking: the trial pauses (its row says so) and continues.
+    path = _create(a, "STALL")
+    with KeyClient(a.ws_url, path) as c:
+        c.wait_for(type="screen", screen="instructions")
+        c.start()
+        c.wait_for(type="screen", screen="running")
+        c.keys("W")
+        time.sleep(1.5)
+        _freeze(a, 4.5)  # > the 3 s lease
+        assert c.wait_for(type="screen", screen="paused", timeout=10)
+        time.sleep(0.8)
+        rows = _rows(a, "STALL")
+        assert rows[-1]["event"] == "paused", "the stale lease stopped the ticks without a pause row"
+        assert a.live("STALL")["status"] == "paused"
+        c.start()
+        c.wait_for(type="screen", screen="running")
+        time.sleep(1.0)
+    time.sleep(0.8)
+    after = _rows(a, "STALL")
+    assert after[: len(rows)] == rows
+    assert after[len(rows)]["tick"] == rows[-1]["tick"] + 1 and after[len(rows)]["event"] == "resumed"
+
+    # Frozen while the participant's page moves to the other server: that server takes the
+    # lease once it expires, and the frozen one, on waking, drops its pause row instead of
+    # writing into a trial it no longer serves.
+    path = _create(a, "MOVED")
+    first = KeyClient(a.ws_url, path)
+    first.wait_for(type="screen", screen="instructions")
+    first.start()
+    first.wait_for(type="screen", screen="running")
+    time.sleep(1.5)
+    assert a.proc is not None
+    a.proc.send_signal(signal.SIGSTOP)
+    try:
+        with KeyClient(b.ws_url, path) as second:
+            assert second.wait_for(type="screen", timeout=20)["screen"] == "paused"
+            frozen_rows = _rows(b, "MOVED")
+            a.proc.send_signal(signal.SIGCONT)
+            time.sleep(2.0)  # a wakes, fences its trial, polls and finds the lease gone
+            assert _rows(b, "MOVED") == frozen_rows, "the stale server wrote into a trial it no longer serves"
+            second.start()
+            second.wait_for(type="screen", screen="running")
+            time.sleep(1.0)
+    finally:
+        a.proc.send_signal(signal.SIGCONT)
+        first.close()
+    time.sleep(0.8)
+    rows = _rows(b, "MOVED")
+    ticks = [r["tick"] for r in rows]
+    assert ticks == sorted(set(ticks)), "a tick logged twice"
+    assert rows[len(frozen_rows)]["event"] == "resumed" and rows[len(frozen_rows)]["tick"] == frozen_rows[-1]["tick"] + 1
+    assert "dropping its held pause row" in a.log()
+    assert b.integrity() == "ok"

@@ -115,3 +115,38 @@ def test_a_lease_has_one_holder_and_passes_on_release_expiry_or_death(database: 
         assert st.lease_take("L1", a, 30, "takeover").taken  # a dead local holder need not be waited for
     finally:
         st.close()
+
+
+@pytest.mark.postgres
+def test_the_writer_writes_only_for_participants_whose_lease_this_server_holds(pg_url: str, tmp_path: Path) -> None:
+    # A server that stalled past its lease may still hold rows and moves in memory; the
+    # server that took the participant over continues from the last committed row, so the
+    # stale ones must not land (they would repeat its ticks or undo its moves).
+    from hai_server import query
+
+    st = Store(Settings(data=tmp_path / "d", database_url=pg_url), writer=True)
+    try:
+        for pid in ("F1", "F2"):
+            st.create_participant(ParticipantCreate(id=pid, conditions="psi=0.01", skip_familiarization=True, skip_practice=True))
+        me, other = process_owner("mine"), "elsewhere:1:them"
+        assert st.lease_take("F1", me, 30, "takeover").taken and st.lease_take("F2", other, 30, "takeover").taken
+        assert st.writer is not None
+        st.writer.fence(me)
+        assert st.submit(StartPhase("F1", TRIAL_1, 1.8e9), urgent=True).result(10)
+        assert not st.submit(StartPhase("F2", TRIAL_1, 1.8e9), urgent=True).result(10)  # the other server's participant
+        for k in range(12):
+            st.append(_row("F1", k, 1))
+            st.append(_row("F2", k, 1))
+        assert st.writer.flush()
+        count = dict(query(tmp_path / "d", pg_url, "SELECT participant_id, count(*) FROM samples GROUP BY participant_id"))
+        assert count == {"F1": 12}
+        assert st.writer.rows_fenced == 12 and st.writer.rows_written == 12
+        started = dict(query(tmp_path / "d", pg_url, "SELECT participant_id, status FROM phases WHERE phase = 'trial' AND trial = 1"))
+        assert started["F1"] == "running" and started["F2"] == "pending"
+        # Taken back (the other server gave it up): written again.
+        assert st.lease_release(other, "F2") == 1 and st.lease_take("F2", me, 30, "takeover").taken
+        st.append(_row("F2", 12, 1))
+        assert st.writer.flush()
+        assert dict(query(tmp_path / "d", pg_url, "SELECT participant_id, count(*) FROM samples GROUP BY participant_id")) == {"F1": 12, "F2": 1}
+    finally:
+        st.close()
