@@ -137,7 +137,7 @@ FILES: dict[str, tuple[Column, ...]] = {
         _c("started_at", "string", "Start time, ISO 8601 UTC; empty if unknown"),
         _c("ended_at", "string", "End time, ISO 8601 UTC; empty while running"),
         _c("n_tasks_done", "integer", "Tasks that ended, reached or skipped (n_reached + n_skipped); not the tasks a participant completed", lo=0),
-        _c("n_pauses", "integer", "Pauses (rows with resumed)", lo=0),
+        _c("n_pauses", "integer", "Interruptions (rows with resumed; one less than 1 s of running after the previous joins it)", lo=0),
         _c("n_focus_lost", "integer", "Times the participant's page lost focus", lo=0),
         _c("missed_ticks", "integer", "50 ms periods the loop missed (gaps in tick)", lo=0),
         _c("n_reached", "integer", "Tasks whose target the participant reached (rows with reached)", lo=0, spec=False),
