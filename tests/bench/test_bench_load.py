@@ -19,41 +19,31 @@ REQUIRED_KEYS = ("lost_rows", "tick_late_ms_p99", "missed_ticks", "rss_mb_start"
 
 
 @pytest.mark.slow
-def test_bench_load_loses_no_row_and_reports_json() -> None:
+def test_bench_load_in_steps_loses_no_row_and_prints_one_line_per_step_and_the_ceiling_last() -> None:
+    # One run with two steps (each on a fresh server): the single-N report is a step's line.
     r = subprocess.run(
-        [*HAI, "bench", "load", "--participants", "5", "--minutes", "0.3", "--warmup", "2", "--json"],
-        cwd=REPO, capture_output=True, text=True, timeout=240,
-    )
-    assert r.returncode == 0, r.stderr[-3000:]
-    out = json.loads(r.stdout.strip().splitlines()[-1])
-    assert set(REQUIRED_KEYS) <= set(out), out
-    assert out["participants"] == 5 and out["minutes"] == 0.3
-    assert out["lost_rows"] == 0, out
-    assert out["rows"] > 0 and out["ticks"] > 0 and out["running_at_end"] == 5
-    assert out["integrity_check"] == "ok" and out["export_rows_match"] is True
-    assert out["rows"] == out["writer_rows"]  # every row the writer committed is in the file
-    assert out["error_replies"] == 0 and out["malformed_messages"] == 0  # the simulated pages send only valid messages
-    for k in ("tick_late_ms_p99", "rss_mb_start", "rss_mb_end", "rss_growth_pct"):
-        assert isinstance(out[k], (int, float)), (k, out[k])
-    assert "lost rows" in r.stderr  # the table goes to stderr with --json
-
-
-@pytest.mark.slow
-def test_bench_load_in_steps_prints_one_line_per_step_and_the_ceiling_last() -> None:
-    r = subprocess.run(
-        [*HAI, "bench", "load", "--participants", "2,3", "--minutes", "0.15", "--warmup", "1", "--json"],
+        [*HAI, "bench", "load", "--participants", "3,5", "--minutes", "0.2", "--warmup", "1", "--json"],
         cwd=REPO, capture_output=True, text=True, timeout=400,
     )
     assert r.returncode == 0, r.stderr[-3000:]
     lines = [json.loads(x) for x in r.stdout.strip().splitlines()]
-    assert [x.get("step") for x in lines[:-1]] == [2, 3]  # stdout holds nothing but the JSON lines
-    for step in lines[:-1]:
-        assert step["lost_rows"] == 0 and step["integrity_check"] == "ok"
-        assert step["server_cpu_cores"] > 0 and step["rss_mb_per_participant"] is not None and step["cpu_ms_per_tick"] > 0
-        assert isinstance(step["holds"], bool) and (step["holds"] or step["why_not"])
+    assert [x.get("step") for x in lines[:-1]] == [3, 5]  # stdout holds nothing but the JSON lines
+    for out in lines[:-1]:
+        n = out["step"]
+        assert set(REQUIRED_KEYS) <= set(out), out
+        assert out["participants"] == n and out["minutes"] == 0.2
+        assert out["lost_rows"] == 0, out
+        assert out["rows"] > 0 and out["ticks"] > 0 and out["running_at_end"] == n
+        assert out["integrity_check"] == "ok" and out["export_rows_match"] is True
+        assert out["rows"] == out["writer_rows"]  # every row the writer committed is in the file
+        assert out["error_replies"] == 0 and out["malformed_messages"] == 0  # the simulated pages send only valid messages
+        for k in ("tick_late_ms_p99", "rss_mb_start", "rss_mb_end", "rss_growth_pct"):
+            assert isinstance(out[k], (int, float)), (k, out[k])
+        assert out["server_cpu_cores"] > 0 and out["rss_mb_per_participant"] is not None and out["cpu_ms_per_tick"] > 0
+        assert isinstance(out["holds"], bool) and (out["holds"] or out["why_not"])
     ceiling = lines[-1]
-    assert ceiling["ceiling"] is True and [s["step"] for s in ceiling["steps"]] == [2, 3]
+    assert ceiling["ceiling"] is True and [s["step"] for s in ceiling["steps"]] == [3, 5]
     held = [s["step"] for s in ceiling["steps"] if s["holds"]]
     assert ceiling["participants_within_budget"] == (held[-1] if held else 0)
     assert ceiling["participants_filling_one_core"] > 0
-    assert "ceiling:" in r.stderr
+    assert "lost rows" in r.stderr and "ceiling:" in r.stderr  # the tables go to stderr with --json
