@@ -16,8 +16,16 @@ TINY = SweepConfig(counts=(2, 2, 2, 2), participants=4, chains=2, iterations=300
 
 
 def test_a_sweep_writes_its_tables_and_resumes(tmp_path: Path) -> None:
+    # One seed, then resumed to two: each run is one Dask worker simulating and fitting
+    # one seed (about 30 s, most of it the worker's start and PyMC's compilation).
     out = tmp_path / "sw"
-    summary = run_sweep(out, 2, TINY, workers=2, progress=False)
+    run_sweep(out, 1, TINY, workers=1, progress=False)
+    assert sorted(pd.read_csv(out / "per_seed.csv")["seed"].unique()) == [1]
+    before = (out / "seeds" / "seed-0001.json").stat().st_mtime_ns
+    summary = run_sweep(out, 2, TINY, workers=1, progress=False)
+    info = json.loads((out / "sweep.json").read_text())
+    assert info["ran_now"] == [2]  # the finished seed is kept, only the new one runs
+    assert (out / "seeds" / "seed-0001.json").stat().st_mtime_ns == before
     per = pd.read_csv(out / "per_seed.csv")
     assert list(per.columns) == list(PER_SEED_COLUMNS)
     assert len(per) == 2 * 4 and sorted(per["seed"].unique()) == [1, 2]
@@ -25,15 +33,7 @@ def test_a_sweep_writes_its_tables_and_resumes(tmp_path: Path) -> None:
     assert on_disk == summary
     assert set(summary) == {"seeds", "share", "p_mu1_positive"} and summary["seeds"] == 2
     assert set(summary["share"]) == {"h1_highest", "h1_tukey_all", "h3_rw_largest_movement"}
-    assert all(0.0 <= v <= 1.0 for v in summary["share"].values())
+    assert all(v in (0.0, 0.5, 1.0) for v in summary["share"].values())  # shares of two seeds
     assert {k: len(v) for k, v in summary["p_mu1_positive"].items()} == {c: 2 for c in TINY.conditions}
-    # Resume: the two finished seeds are kept, only the third runs.
-    (out / "seeds" / "seed-0002.json").unlink()
-    before = (out / "seeds" / "seed-0001.json").stat().st_mtime_ns
-    run_sweep(out, 3, TINY, workers=1, progress=False)
-    info = json.loads((out / "sweep.json").read_text())
-    assert info["ran_now"] == [2, 3]
-    assert (out / "seeds" / "seed-0001.json").stat().st_mtime_ns == before
-    assert len(pd.read_csv(out / "per_seed.csv")) == 3 * 4
     with pytest.raises(ValueError, match="other settings"):
         run_sweep(out, 1, SweepConfig(counts=(1, 1, 1, 1)), progress=False)
