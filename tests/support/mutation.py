@@ -64,9 +64,14 @@ def run(groups: list[str], jobs: int) -> int:
         modules, tests = GROUPS[name]
         d = WORK / name
         d.mkdir(parents=True, exist_ok=True)
-        for link in ("model", "experiments", "app", "tests"):
+        for link in ("model", "experiments", "app", "tests", "static"):
             if not (d / link).exists():
                 (d / link).symlink_to(ROOT / link)
+        # mutmut copies only the source paths into mutants/, where the tests run; the
+        # servers they start also serve the pages' static files.
+        (d / "mutants").mkdir(exist_ok=True)
+        if not (d / "mutants" / "static").exists():
+            (d / "mutants" / "static").symlink_to(ROOT / "static")
         (d / "pyproject.toml").write_text(_config(modules, tests))
         t0 = time.monotonic()
         env = {**os.environ, "HYPOTHESIS_PROFILE": "mutation"}
