@@ -3,16 +3,48 @@
 from __future__ import annotations
 
 import hashlib
+import io
 import os
+import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from PIL import Image
+
 CANVASES = ("rp-first", "rp-top", "rp-plot", "rp-marks")
+FRAMES = ("#rp-viser-first", "#rp-viser-top")  # the 3D views: viser's client, framed
 
 
 def canvas_hashes(page: Any) -> dict[str, str]:
     urls = page.evaluate(f"() => {list(CANVASES)}.map((id) => document.getElementById(id).toDataURL())")
     return {c: hashlib.sha256(u.encode()).hexdigest() for c, u in zip(CANVASES, urls)}
+
+
+def save_screenshot(page: Any, name: str) -> None:
+    """A full-page screenshot into $HAI_SCREENSHOT_DIR, when it is set (docs/images/ comes from there)."""
+    if os.environ.get("HAI_SCREENSHOT_DIR"):
+        out = Path(os.environ["HAI_SCREENSHOT_DIR"])
+        out.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(out / name), full_page=True)
+
+
+def wait_until_idle(page: Any, timeout_ms: int = 60_000) -> None:
+    """Until the page's thread runs animation frames again (ten in a row under 100 ms apart).
+
+    The served page's 3D views (viser's client in same-origin frames, so on the page's
+    thread) compile their shaders and re-render after a scrub; with Chromium's software
+    WebGL that holds the thread for seconds. The 2D player keeps time by the clock, but
+    only on frames it gets, so timing it starts once the views are done.
+    """
+    page.wait_for_function(
+        """() => new Promise((done) => {
+            let last = performance.now(), fast = 0;
+            function f(now) { fast = now - last < 100 ? fast + 1 : 0; last = now; if (fast >= 10) done(true); else requestAnimationFrame(f); }
+            requestAnimationFrame(f);
+        })""",
+        timeout=timeout_ms,
+    )
 
 
 def check_replay_page(page: Any, screenshot: str | None = None) -> dict[str, Any]:
@@ -31,12 +63,11 @@ def check_replay_page(page: Any, screenshot: str | None = None) -> dict[str, Any
     assert page.evaluate("() => window.__replay.cursorX") > x0 + 100
     label = page.inner_text("#rp-time")
     assert "tick " in label and " s" in label
-    if screenshot and os.environ.get("HAI_SCREENSHOT_DIR"):
-        out = Path(os.environ["HAI_SCREENSHOT_DIR"])
-        out.mkdir(parents=True, exist_ok=True)
-        page.screenshot(path=str(out / screenshot), full_page=True)
+    if screenshot:
+        save_screenshot(page, screenshot)
     # Play at x8 from the start: the index runs in real time (160 ticks a second).
     page.evaluate("() => window.__replay.seek(0)")
+    wait_until_idle(page)
     page.select_option("#rp-speed", "8")
     page.click("#rp-play")
     page.wait_for_timeout(1000)
@@ -46,3 +77,49 @@ def check_replay_page(page: Any, screenshot: str | None = None) -> dict[str, Any
     page.wait_for_timeout(300)
     assert page.evaluate("() => window.__replay.index") == played  # paused
     return {"n": n, "played": played}
+
+
+def pixels(page: Any, selector: str) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(page.locator(selector).screenshot())).convert("RGB"), dtype=np.int16)
+
+
+def settled(page: Any, selector: str, timeout: float = 90.0) -> np.ndarray:
+    """The frame's pixels once two screenshots 0.5 s apart agree (software WebGL on a loaded
+    machine can take tens of seconds to compile the scene's shaders)."""
+    deadline = time.monotonic() + timeout
+    last = pixels(page, selector)
+    while time.monotonic() < deadline:
+        page.wait_for_timeout(500)
+        now = pixels(page, selector)
+        if np.array_equal(now, last):
+            return now
+        last = now
+    raise AssertionError(f"{selector} still changing after {timeout} s")
+
+
+def check_3d_views_follow(page: Any) -> dict[str, np.ndarray]:
+    """Both viser players render the trial (not blank), and a mouse scrub to 80 % of the
+    timeline moves both and puts viser's own time at the page's; returns the views at the start."""
+    page.wait_for_function("() => window.__replay3d && window.__replay3d.views.every((v) => v.shown === 0)", timeout=90_000)
+    start = {f: settled(page, f) for f in FRAMES}
+    for f, px in start.items():
+        # Rendered by WebGL, not blank: many distinct colours, not one fill.
+        assert len(np.unique(px.reshape(-1, 3), axis=0)) > 50, f
+        assert px.std() > 10, f
+    n = page.evaluate("() => Number(document.getElementById('rp-scrub').max) + 1")
+    box = page.locator("#rp-scrub").bounding_box()
+    page.mouse.click(box["x"] + 0.8 * box["width"], box["y"] + box["height"] / 2)
+    i = page.evaluate("() => window.__replay.index")
+    assert i > 0.7 * n
+    page.wait_for_function(f"() => window.__replay3d.views.every((v) => v.shown === {i})", timeout=10_000)
+    for f in FRAMES:
+        moved = settled(page, f)
+        changed = (np.abs(moved - start[f]).max(axis=2) > 40).mean()
+        assert changed > 0.01, f"{f} did not change when scrubbing ({changed:.4f} of its pixels)"
+    # viser's time field is at the page's time; its own playback bar is hidden (one timeline).
+    t = page.evaluate("() => window.__replay.t - JSON.parse(document.getElementById('hai-replay-data').textContent).t[0]")
+    for f in FRAMES:
+        value = page.frame_locator(f).locator("input.mantine-NumberInput-input").input_value()
+        assert abs(float(value) - t) < 0.06, (value, t)
+        assert not page.frame_locator(f).locator(".mantine-Slider-root").is_visible()
+    return start
