@@ -167,37 +167,45 @@
     document.dispatchEvent(new CustomEvent("hai-replay-index", { detail: i }));
   }
 
-  let last = null, acc = 0;
-  function frame(now) {
-    if (!state.playing) { last = null; return; }
-    if (last !== null) {
-      acc += (now - last) / 1000 * state.speed / 0.05;
-      const steps = Math.floor(acc);
-      if (steps > 0) { acc -= steps; show(state.index + steps); }
-      if (state.index >= n - 1) setPlaying(false);
-    }
-    last = now;
+  // Playing keeps the wall clock: the index is where the clock says it is, so a page
+  // whose frames are slow (software WebGL in the 3D views) skips ticks instead of
+  // falling behind, and a pause lands on the tick of the moment it was pressed.
+  let t0 = 0, i0 = 0;
+  const clockIndex = () => Math.min(n - 1, i0 + Math.floor((performance.now() - t0) / 1000 * state.speed / 0.05));
+  function rebase() { t0 = performance.now(); i0 = state.index; }
+  function jump(i) { show(i); if (state.playing) rebase(); }
+  function frame() {
+    if (!state.playing) return;
+    const i = clockIndex();
+    if (i !== state.index) show(i);
+    if (state.index >= n - 1) { setPlaying(false); return; }
     requestAnimationFrame(frame);
   }
   function setPlaying(on) {
+    if (!on && state.playing) { const i = clockIndex(); if (i !== state.index) show(i); state.playStopped = performance.now(); }
+    if (on) state.playStarted = performance.now();
     state.playing = on; play.textContent = on ? "Pause" : "Play";
     document.dispatchEvent(new CustomEvent("hai-replay-playing", { detail: on }));
-    if (on) { if (state.index >= n - 1) show(0); requestAnimationFrame(frame); }
+    if (on) { if (state.index >= n - 1) show(0); rebase(); requestAnimationFrame(frame); }
+  }
+  function setSpeed(v) {
+    if (state.playing) { show(clockIndex()); rebase(); }
+    state.speed = v;
   }
   play.addEventListener("click", () => setPlaying(!state.playing));
-  speed.addEventListener("change", () => { state.speed = Number(speed.value); });
-  scrub.addEventListener("input", () => show(Number(scrub.value)));
+  speed.addEventListener("change", () => setSpeed(Number(speed.value)));
+  scrub.addEventListener("input", () => jump(Number(scrub.value)));
   marks.addEventListener("click", (ev) => {
     const r = marks.getBoundingClientRect(), w = marks.width;
-    show(((ev.clientX - r.left) * w / r.width - PAD) / (w - PAD - 8) * (n - 1));
+    jump(((ev.clientX - r.left) * w / r.width - PAD) / (w - PAD - 8) * (n - 1));
   });
   document.addEventListener("keydown", (ev) => {
     if (ev.key === " ") { ev.preventDefault(); setPlaying(!state.playing); }
-    else if (ev.key === "ArrowRight") show(state.index + (ev.shiftKey ? 20 : 1));
-    else if (ev.key === "ArrowLeft") show(state.index - (ev.shiftKey ? 20 : 1));
+    else if (ev.key === "ArrowRight") jump(state.index + (ev.shiftKey ? 20 : 1));
+    else if (ev.key === "ArrowLeft") jump(state.index - (ev.shiftKey ? 20 : 1));
   });
-  state.seek = (t) => show(D.t.findIndex((v) => v >= t));
-  state.setSpeed = (s) => { speed.value = String(s); state.speed = s; };
+  state.seek = (t) => jump(D.t.findIndex((v) => v >= t));
+  state.setSpeed = (s) => { speed.value = String(s); setSpeed(s); };
   show(0);
   state.ready = true;
 })();

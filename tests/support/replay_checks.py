@@ -65,15 +65,18 @@ def check_replay_page(page: Any, screenshot: str | None = None) -> dict[str, Any
     assert "tick " in label and " s" in label
     if screenshot:
         save_screenshot(page, screenshot)
-    # Play at x8 from the start: the index runs in real time (160 ticks a second).
+    # Play at x8 from the start: the index keeps the page's clock (160 ticks a second),
+    # however seldom the page gets a frame (the 3D views' software WebGL holds its thread
+    # for up to a second at a time). Paused after a second of the page's own time.
     page.evaluate("() => window.__replay.seek(0)")
     wait_until_idle(page)
     page.select_option("#rp-speed", "8")
     page.click("#rp-play")
-    page.wait_for_timeout(1000)
+    page.wait_for_function("() => performance.now() - window.__replay.playStarted >= 1000", timeout=30_000)
     page.click("#rp-play")  # pause
-    played = page.evaluate("() => window.__replay.index")
-    assert 40 <= played <= 400, played
+    played, elapsed_ms = page.evaluate("() => [window.__replay.index, window.__replay.playStopped - window.__replay.playStarted]")
+    expected = min(n - 1, int(elapsed_ms / 1000 * 8 / 0.05))
+    assert elapsed_ms >= 1000 and abs(played - expected) <= 2, (played, expected, elapsed_ms)
     page.wait_for_timeout(300)
     assert page.evaluate("() => window.__replay.index") == played  # paused
     return {"n": n, "played": played}
