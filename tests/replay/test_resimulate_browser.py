@@ -15,7 +15,7 @@ import httpx
 import pytest
 
 from hai_server import ServerProcess
-from replay_checks import check_replay_page
+from replay_checks import save_screenshot
 
 pytestmark = pytest.mark.browser
 
@@ -88,7 +88,10 @@ def test_browser_driven_trials_resimulate_exactly(start_server: Any, browser: An
     errors: list[str] = []
     page.on("pageerror", lambda e: errors.append(str(e)))
     page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)  # a CSP refusal is logged here
-    check_replay_page(page, screenshot="replay-resimulated.png")
+    # Its timeline, plots and 3D views are checked on a browser-driven trial of its own
+    # (test_replay3d_browser.py); here, that the details page leads to it and it loads clean.
+    page.wait_for_function("() => window.__replay && window.__replay.ready", timeout=30_000)
+    save_screenshot(page, "replay-resimulated.png")
     assert "psi=0.01" in page.inner_text(".rp-head") and errors == []
     page.goto(f"{server.base_url}/admin/participants/resim-model/replay/7")
     assert "no rows for participant 'resim-model' trial 7" in page.inner_text("main")
