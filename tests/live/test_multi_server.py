@@ -36,13 +36,18 @@ def _create(srv: ServerProcess, pid: str, **extra: Any) -> str:
     return "/p/" + r.json()["link"].rstrip("/").rsplit("/", 1)[1]
 
 
+def _begin(c: KeyClient) -> None:
+    """From the trial's instructions to its running screen."""
+    c.wait_for(type="screen", screen="instructions", timeout=30)
+    c.start()
+    c.wait_for(type="screen", screen="running", timeout=30)
+
+
 def _visit(srv: ServerProcess, path: str, seconds: float, rng: random.Random, errors: list[str]) -> None:
     """One participant's page: start the trial, walk and turn for `seconds`, close (a pause)."""
     try:
         with KeyClient(srv.ws_url, path) as c:
-            c.wait_for(type="screen", screen="instructions", timeout=30)
-            c.start()
-            c.wait_for(type="screen", screen="running", timeout=30)
+            _begin(c)
             t_end = time.monotonic() + seconds
             while time.monotonic() < t_end:
                 c.keys(rng.choice(["W", "WA", "WD", "", "A"]))
@@ -123,9 +128,7 @@ def test_two_servers_on_one_postgresql(pg_url: str, start_server, tmp_path: Path
     # A second tab on the other server: today's rule (take-over) across processes.
     tab_path = _create(a, "TAB")
     with KeyClient(a.ws_url, tab_path) as first:
-        first.wait_for(type="screen", screen="instructions")
-        first.start()
-        first.wait_for(type="screen", screen="running")
+        _begin(first)
         first.keys("W")
         time.sleep(1.0)
         with KeyClient(b.ws_url, tab_path) as second:
@@ -157,9 +160,7 @@ def test_two_servers_on_one_postgresql(pg_url: str, start_server, tmp_path: Path
     # Killed mid-trial: the participant continues on the other server.
     crash_path = _create(a, "CRASH")
     c = KeyClient(a.ws_url, crash_path)
-    c.wait_for(type="screen", screen="instructions")
-    c.start()
-    c.wait_for(type="screen", screen="running")
+    _begin(c)
     c.keys("W")
     time.sleep(2.0)
     killed_at = a.kill()
@@ -204,9 +205,7 @@ def test_a_second_tab_on_another_server_is_refused_under_the_refuse_rule(pg_url:
     b = start_server(env=env, data_dir=tmp_path / "b", database_url=pg_url)
     path = _create(a, "REF")
     with KeyClient(a.ws_url, path) as first:
-        first.wait_for(type="screen", screen="instructions")
-        first.start()
-        first.wait_for(type="screen", screen="running")
+        _begin(first)
         time.sleep(0.5)
         second = KeyClient(b.ws_url, path)
         assert second.wait_for(type="screen", timeout=15)["screen"] == "refused"
@@ -242,9 +241,7 @@ def test_a_server_whose_lease_went_stale_pauses_and_logs_the_pause_only_if_it_ke
     # Frozen past the lease with nobody else asking: the trial pauses (its row says so) and continues.
     path = _create(a, "STALL")
     with KeyClient(a.ws_url, path) as c:
-        c.wait_for(type="screen", screen="instructions")
-        c.start()
-        c.wait_for(type="screen", screen="running")
+        _begin(c)
         c.keys("W")
         time.sleep(1.5)
         _freeze(a, 4.5)  # > the 3 s lease
@@ -266,9 +263,7 @@ def test_a_server_whose_lease_went_stale_pauses_and_logs_the_pause_only_if_it_ke
     # writing into a trial it no longer serves.
     path = _create(a, "MOVED")
     first = KeyClient(a.ws_url, path)
-    first.wait_for(type="screen", screen="instructions")
-    first.start()
-    first.wait_for(type="screen", screen="running")
+    _begin(first)
     time.sleep(1.5)
     assert a.proc is not None
     a.proc.send_signal(signal.SIGSTOP)
