@@ -72,11 +72,12 @@ def check_replay_page(page: Any, screenshot: str | None = None) -> dict[str, Any
     wait_until_idle(page)
     page.select_option("#rp-speed", "8")
     page.click("#rp-play")
-    page.wait_for_function("() => performance.now() - window.__replay.playStarted >= 1000", timeout=30_000)
-    page.click("#rp-play")  # pause
+    page.wait_for_function("() => performance.now() - window.__replay.playStarted >= 1000 || !window.__replay.playing", timeout=30_000)
+    # Pause, unless it reached the end of the trial first (then it stopped by itself).
+    page.evaluate("() => { if (window.__replay.playing) document.getElementById('rp-play').click(); }")
     played, elapsed_ms = page.evaluate("() => [window.__replay.index, window.__replay.playStopped - window.__replay.playStarted]")
     expected = min(n - 1, int(elapsed_ms / 1000 * 8 / 0.05))
-    assert elapsed_ms >= 1000 and abs(played - expected) <= 2, (played, expected, elapsed_ms)
+    assert played >= 40 and abs(played - expected) <= 2, (played, expected, elapsed_ms, n)
     page.wait_for_timeout(300)
     assert page.evaluate("() => window.__replay.index") == played  # paused
     return {"n": n, "played": played}
