@@ -43,6 +43,24 @@ def _begin(c: KeyClient) -> None:
     c.wait_for(type="screen", screen="running", timeout=30)
 
 
+def _resume(c: KeyClient) -> None:
+    """Continue a paused trial and let it run for a second."""
+    c.start()
+    c.wait_for(type="screen", screen="running")
+    time.sleep(1.0)
+
+
+def _continued(srv: ServerProcess, pid: str, before: list[Any]) -> list[Any]:
+    """After the page closed: the rows logged before stay, and the trial went on from the
+    next tick with a `resumed` row. Returns the new rows."""
+    time.sleep(0.8)
+    after = _rows(srv, pid)
+    assert after[: len(before)] == before
+    new = after[len(before):]
+    assert new[0]["tick"] == before[-1]["tick"] + 1 and new[0]["event"] == "resumed"
+    return new
+
+
 def _visit(srv: ServerProcess, path: str, seconds: float, rng: random.Random, errors: list[str]) -> None:
     """One participant's page: start the trial, walk and turn for `seconds`, close (a pause)."""
     try:
@@ -170,14 +188,8 @@ def test_two_servers_on_one_postgresql(pg_url: str, start_server, tmp_path: Path
     with KeyClient(b.ws_url, crash_path) as c2:
         m = c2.wait_for(type="screen", timeout=15)
         assert m["screen"] == "paused"
-        c2.start()
-        c2.wait_for(type="screen", screen="running")
-        time.sleep(1.0)
-    time.sleep(0.8)
-    after = _rows(b, "CRASH")
-    assert after[: len(before)] == before
-    new = after[len(before):]
-    assert new[0]["tick"] == before[-1]["tick"] + 1 and new[0]["event"] == "resumed"
+        _resume(c2)
+    new = _continued(b, "CRASH", before)
     assert new[-1]["event"] == "paused"
     assert b.query("SELECT owner FROM leases WHERE participant_id = 'CRASH'")[0][0] == b.stats()["leases"]["owner"]
 
@@ -250,13 +262,8 @@ def test_a_server_whose_lease_went_stale_pauses_and_logs_the_pause_only_if_it_ke
         rows = _rows(a, "STALL")
         assert rows[-1]["event"] == "paused", "the stale lease stopped the ticks without a pause row"
         assert a.live("STALL")["status"] == "paused"
-        c.start()
-        c.wait_for(type="screen", screen="running")
-        time.sleep(1.0)
-    time.sleep(0.8)
-    after = _rows(a, "STALL")
-    assert after[: len(rows)] == rows
-    assert after[len(rows)]["tick"] == rows[-1]["tick"] + 1 and after[len(rows)]["event"] == "resumed"
+        _resume(c)
+    _continued(a, "STALL", rows)
 
     # Frozen while the participant's page moves to the other server: that server takes the
     # lease once it expires, and the frozen one, on waking, drops its pause row instead of
