@@ -41,25 +41,29 @@ class PreciseTimer:
         await fut
 
     def _run(self) -> None:
-        with self._cond:
-            while True:
-                if not self._heap:
-                    self._cond.wait()
-                    continue
-                wait = self._heap[0][0] - time.monotonic()
-                if wait > 0:
-                    self._cond.wait(wait)
-                    continue
-                _, _, loop, fut = heapq.heappop(self._heap)
+        while True:
+            with self._cond:
+                while not self._heap or self._heap[0][0] > time.monotonic():
+                    self._cond.wait(self._heap[0][0] - time.monotonic() if self._heap else None)
+                now = time.monotonic()
+                due: dict[asyncio.AbstractEventLoop, list[asyncio.Future[None]]] = {}
+                while self._heap and self._heap[0][0] <= now:
+                    _, _, loop, fut = heapq.heappop(self._heap)
+                    due.setdefault(loop, []).append(fut)
+            # Outside the lock, and one hand-over per loop for every deadline that is due:
+            # a coroutine adding its next deadline must not wait for this thread to get
+            # the GIL back, and each hand-over costs the loop a self-pipe wake-up.
+            for loop, futs in due.items():
                 try:
-                    loop.call_soon_threadsafe(_wake, fut)
+                    loop.call_soon_threadsafe(_wake, futs)
                 except RuntimeError:  # the loop has closed
                     pass
 
 
-def _wake(fut: asyncio.Future[None]) -> None:
-    if not fut.done():
-        fut.set_result(None)
+def _wake(futs: list[asyncio.Future[None]]) -> None:
+    for fut in futs:
+        if not fut.done():
+            fut.set_result(None)
 
 
 TIMER = PreciseTimer()
