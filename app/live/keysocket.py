@@ -155,9 +155,11 @@ def _handle(runtime: "Runtime", s: LiveSession, m: Any, recv: float) -> None:
     if isinstance(m, KeysMessage):
         # The page stamps the event; keep only its own delay, so clocks need not agree.
         delay = min(max((m.now - m.t) / 1000.0, 0.0), MAX_CLIENT_DELAY)
+        pressed = set(m.keys) - set(flow.keys.current())
         flow.key_change(m.keys, recv - delay)
         if flow.status is SessionStatus.RUNNING:
-            s.key_arrived(recv, runtime.camera_on_keys)
+            if pressed:
+                s.key_arrived(recv, runtime.camera_on_keys)
             if runtime.camera_on_keys:  # show the change now, not at the next frame slot
                 s.push_camera(recv, runtime.settings.camera_min_interval, CAMERA_FOLLOW_UPS)
     elif isinstance(m, FaceMessage):

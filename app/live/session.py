@@ -236,15 +236,18 @@ class LiveSession:
         if self.scene is None:
             return
         try:
-            self.scene.frame(self.flow.scene(t))
+            moved = self.scene.frame(self.flow.scene(t))
             self.frames += 1
-            if self.key_pending is not None and self.key_frame_at is None:
+            # The key's frame is the first that moves the camera: an unchanged camera
+            # sends viser nothing, so the next message written would not be this key's.
+            if moved and self.key_pending is not None and self.key_frame_at is None:
                 self.key_frame_at = time.monotonic()
         except Exception:  # noqa: BLE001 - a dying viser client must not stop the ticks
             log.debug("participant %s: frame failed", self.pid, exc_info=True)
 
     def key_arrived(self, recv: float, on_keys: bool) -> None:
-        """A key change reached the server at `recv`: measured until its frame is written out."""
+        """A key went down at `recv`: measured until the first frame that moves the camera is
+        written out. (A release is not measured: it stops the view, which sends nothing.)"""
         if self.key_pending is None:
             self.key_pending, self.key_frame_at, self.key_on_keys = recv, None, on_keys
 

@@ -153,6 +153,7 @@ class ParticipantScene:
         self._robot_visible = True
         self._robot_pose: Pose | None = None
         self._aspect = 0.0
+        self._view: tuple[float, float, float] | None = None  # the camera's (x, y, yaw) last set
         self.set_robot(None)
 
     def set_target(self, target: str | None) -> None:
@@ -184,7 +185,8 @@ class ParticipantScene:
             self.robot.wxyz = yaw_wxyz(pose.yaw)
             self._robot_pose = pose
 
-    def set_camera(self, pose: Pose, face_offset: float) -> None:
+    def set_camera(self, pose: Pose, face_offset: float) -> bool:
+        """Point the camera; True if it moved (viser sends nothing for an unchanged camera)."""
         cam = self.camera
         try:
             aspect = cam.image_width / max(cam.image_height, 1)
@@ -196,13 +198,18 @@ class ParticipantScene:
         yaw = pose.yaw + face_offset
         eye = np.array([pose.x, pose.y, EYE_HEIGHT])
         ahead = eye + LOOK_DISTANCE * np.array([math.cos(yaw), math.sin(yaw), 0.0])
+        view = (pose.x, pose.y, yaw)
+        moved = view != self._view
+        self._view = view
         cam.position = eye
         cam.look_at = ahead
+        return moved
 
-    def frame(self, view: SceneView) -> None:
-        """Write one frame atomically and send it now (no batching delay)."""
+    def frame(self, view: SceneView) -> bool:
+        """Write one frame atomically and send it now (no batching delay); True if the camera moved."""
         with self.client.atomic():
             self.set_target(view.target)
             self.set_robot(view.robot)
-            self.set_camera(view.pose, view.face_offset)
+            moved = self.set_camera(view.pose, view.face_offset)
         self.client.flush()
+        return moved

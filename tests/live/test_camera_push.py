@@ -19,8 +19,10 @@ class Recorder:
     def __init__(self) -> None:
         self.frames: list[tuple[float, float]] = []  # (when sent, avatar x shown)
 
-    def frame(self, view) -> None:  # noqa: ANN001 - the flow's SceneView
+    def frame(self, view) -> bool:  # noqa: ANN001 - the flow's SceneView
+        moved = not self.frames or self.frames[-1][1] != view.pose.yaw
         self.frames.append((time.monotonic(), view.pose.yaw))
+        return moved  # as ParticipantScene.frame: did the camera move
 
 
 def _session(loop: asyncio.AbstractEventLoop) -> tuple[LiveSession, Recorder]:
@@ -73,3 +75,28 @@ def test_a_key_storm_cannot_flood_the_view() -> None:
     # the frames' own time stamps are left alone: on a loaded machine the process can be
     # descheduled between a decision and its frame.
     assert 3 <= len(frames) <= 0.25 / 0.01 + 1, len(frames)
+
+
+def test_key_to_camera_is_measured_to_the_first_frame_that_moves_the_camera() -> None:
+    """viser sends nothing for an unchanged camera, so a frame that does not move it must not
+    end the measurement: the next message written would not carry this key's view."""
+
+    async def run() -> None:
+        s, rec = _session(asyncio.get_running_loop())
+        s.render(time.monotonic())  # the view as it stands
+        t_key = time.monotonic()
+        s.key_arrived(t_key, True)
+        s.render(s.flow.keys.since)  # no key held yet in this frame: the camera stays
+        assert s.key_frame_at is None
+        assert s.view_written(time.monotonic()) is None  # an earlier message: not this key's
+        s.flow.key_change("A", t_key)
+        await asyncio.sleep(0.005)
+        s.render(time.monotonic())  # turned: this frame carries the key
+        assert s.key_frame_at is not None
+        got = s.view_written(time.monotonic())
+        assert got is not None and got[2] is True
+        ms, wire_ms, _ = got
+        assert ms >= 5.0 and 0.0 <= wire_ms <= ms
+        assert s.view_written(time.monotonic()) is None  # one measurement per key
+
+    asyncio.run(run())
