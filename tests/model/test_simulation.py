@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from model.agents import ModelRobot, RandomWalker, SimulatedParticipant, StillRobot
 from model.geometry import Pose, relative
-from model.params import FieldConfig, ModelRobotConfig, ParticipantConfig, PopulationConfig, RandomWalkerConfig, State
+from model.params import DT, FieldConfig, ModelRobotConfig, ParticipantConfig, PopulationConfig, RandomWalkerConfig, State
 from model.protocol import OBJECT, trial_targets
 from model.simulation import draw_participant, make_robot, run_phase, simulate_pair
 from model.trial import PhaseRun
@@ -117,3 +117,66 @@ def test_a_phase_resumed_mid_task_goes_on_without_a_second_task_start() -> None:
     # Restored between tasks, the next task starts properly.
     phase.resume_at(task_index=1, tick=200, participant=here, mid_task=False)
     assert phase.step(here).events == ("task_start",)
+
+
+def _far(rw: RandomWalker) -> Pose:
+    """The participant far away, so the walker's minimum distance never confines it."""
+    return Pose(-rw.pose.x + 50.0, 50.0, 0.0)
+
+
+def test_the_random_walker_moves_at_its_speed_with_the_configured_heading_diffusion() -> None:
+    """Away from walls each step is speed * DT long along the new heading, and the heading's
+    increments are normal with SD heading_sigma * sqrt(DT) (a Brownian heading)."""
+    cfg = RandomWalkerConfig(speed=0.8, heading_sigma=1.0)
+    rng = np.random.default_rng(7)
+    rw = RandomWalker(cfg, Pose(0.0, 0.0, 0.0), rng)
+    turns = []
+    for _ in range(3000):
+        rw.reset(Pose(0.0, 0.0, rw.pose.yaw))  # stay at the centre: no wall, no participant
+        before = rw.pose
+        after = rw.step(_far(rw), _far(rw), FIELD)
+        assert math.hypot(after.x - before.x, after.y - before.y) == pytest.approx(cfg.speed * DT, rel=1e-9)
+        assert math.atan2(after.y - before.y, after.x - before.x) == pytest.approx(after.yaw, abs=1e-9)
+        turns.append(math.atan2(math.sin(after.yaw - before.yaw), math.cos(after.yaw - before.yaw)))
+    sd = float(np.std(turns))
+    # 3000 draws: the sample SD is within ~2.6 % of the truth at 99.9 %.
+    assert sd == pytest.approx(cfg.heading_sigma * math.sqrt(DT), rel=0.05)
+    assert abs(float(np.mean(turns))) < 4 * sd / math.sqrt(len(turns))
+
+
+@pytest.mark.parametrize("axis", ["x", "y"])
+def test_the_random_walker_turns_back_toward_the_centre_only_within_its_wall_margin(axis: str) -> None:
+    """Within wall_margin of a wall (inside the body margin) it turns toward the centre at up
+    to 90 deg/s on top of its diffusion; just outside that band it does not."""
+    cfg = RandomWalkerConfig(heading_sigma=0.0, wall_margin=1.0)
+    edge = (FIELD.width if axis == "x" else FIELD.height) / 2 - FIELD.wall_margin - cfg.wall_margin
+    outward = 0.0 if axis == "x" else math.pi / 2
+    for inside, expect_turn in ((edge + 0.05, True), (edge - 0.05, False)):
+        start = Pose(inside, 0.0, outward) if axis == "x" else Pose(0.0, inside, outward)
+        rw = RandomWalker(cfg, start, np.random.default_rng(0))
+        rw.pose = start  # reset() draws a random heading; face the wall
+        after = rw.step(_far(rw), _far(rw), FIELD)
+        turn = abs(math.atan2(math.sin(after.yaw - outward), math.cos(after.yaw - outward)))
+        if expect_turn:
+            assert turn == pytest.approx(math.pi / 2 * DT, rel=1e-9)  # the full 90 deg/s toward the centre
+        else:
+            assert turn == pytest.approx(0.0, abs=1e-12)
+    # Mirrored: the far wall, the same rule.
+    start = Pose(-edge - 0.05, 0.0, math.pi) if axis == "x" else Pose(0.0, -edge - 0.05, -math.pi / 2)
+    rw = RandomWalker(cfg, start, np.random.default_rng(0))
+    rw.pose = start
+    after = rw.step(_far(rw), _far(rw), FIELD)
+    assert abs(math.atan2(math.sin(after.yaw - start.yaw), math.cos(after.yaw - start.yaw))) == pytest.approx(math.pi / 2 * DT, rel=1e-9)
+
+
+@pytest.mark.parametrize("off", [0.5, -0.5])
+def test_the_random_walker_turns_the_shorter_way_toward_the_centre_at_90_deg_per_s(off: float) -> None:
+    """Facing out of the field a little to one side, it turns back the shorter way round."""
+    cfg = RandomWalkerConfig(heading_sigma=0.0, wall_margin=1.0)
+    x = FIELD.width / 2 - FIELD.wall_margin - 0.5
+    start = Pose(x, 0.0, off)
+    rw = RandomWalker(cfg, start, np.random.default_rng(0))
+    rw.pose = start
+    after = rw.step(_far(rw), _far(rw), FIELD)
+    # The centre is behind it: from heading +0.5 the shorter way is further left (+), from -0.5 right (-).
+    assert after.yaw - off == pytest.approx(math.copysign(math.pi / 2 * DT, off), rel=1e-9)
