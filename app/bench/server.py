@@ -11,8 +11,10 @@
    rate beside it. The key presses alternate, in pairs, between the camera pushed on the
    key (`camera_on_keys`, today) and by the frame timer only (before), so both are
    measured in the same run under the same load. The server's own share is measured
-   inside it: key message received -> the first viser message with its frame written to
-   the browser's socket (`server_key_to_camera_ms_*`).
+   inside it: a key going down (message received) -> the first viser message written to
+   the browser's socket after the first frame that moved the camera
+   (`server_key_to_camera_ms_*`). Releases are not measured, and frames that leave the
+   camera where it was do not count: viser sends nothing for them.
 
 The last line with ``--json`` is one JSON object.
 """
@@ -263,7 +265,7 @@ def _print_table(rows: list[dict[str, Any]], br: dict[str, Any], niced: bool, qu
             file=out,
         )
         print(
-            f"server share (key message received -> its frame written to the browser's socket): on keys p50 "
+            f"server share (key down received -> its first moved frame written to the browser's socket): on keys p50 "
             f"{br.get('server_key_to_camera_ms_p50')} / p95 {br.get('server_key_to_camera_ms_p95')} / p99 "
             f"{br.get('server_key_to_camera_ms_p99')} ms (target p95 <= 5; of it, frame pushed -> written p50 "
             f"{br.get('server_frame_to_wire_ms_p50')} / p95 {br.get('server_frame_to_wire_ms_p95')} ms); timer only p50 "

@@ -100,3 +100,24 @@ def test_key_to_camera_is_measured_to_the_first_frame_that_moves_the_camera() ->
         assert s.view_written(time.monotonic()) is None  # one measurement per key
 
     asyncio.run(run())
+
+
+def test_only_a_key_going_down_starts_a_key_to_camera_measurement() -> None:
+    """The key socket's handler: a press (a key added to the held set) is measured; a release
+    is not (the view just stops, which sends viser nothing to time)."""
+    from types import SimpleNamespace
+
+    from app.live.keysocket import _handle
+    from app.live.wire import KeysMessage
+
+    async def run() -> list[bool]:
+        s, _ = _session(asyncio.get_running_loop())
+        runtime = SimpleNamespace(camera_on_keys=False)  # the handler reads only this here
+        seen = []
+        for keys in ("W", "WA", "W", ""):
+            s.key_pending = s.key_frame_at = None
+            _handle(runtime, s, KeysMessage(type="keys", keys=keys, t=0.0, now=0.0), time.monotonic())  # type: ignore[arg-type]
+            seen.append(s.key_pending is not None)
+        return seen
+
+    assert asyncio.run(run()) == [True, True, False, False]
