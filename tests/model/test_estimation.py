@@ -111,3 +111,35 @@ def test_a_move_nothing_explains_keeps_the_previous_estimate() -> None:
         assert estimate(GRID, observer, other, jumped, B, previous) == pytest.approx(previous, abs=1e-12)
     # Between grid points: the nearest one.
     assert estimate(GRID, observer, other, jumped, B, (0.31, -0.19)) == pytest.approx((0.3, -0.2), abs=1e-12)
+
+
+@settings(deadline=None, max_examples=25, derandomize=True)
+@given(
+    r=st.floats(0.8, 6.0), bearing=angles, yo=angles, yt=angles, c=st.floats(-1, 1), a=st.floats(-1, 1),
+    dx=st.floats(-0.03, 0.03), dy=st.floats(-0.03, 0.03), dyaw=st.floats(-0.15, 0.15),
+)
+def test_vectorised_search_matches_the_plain_loop_for_a_move_off_the_model(
+    r: float, bearing: float, yo: float, yt: float, c: float, a: float, dx: float, dy: float, dyaw: float
+) -> None:
+    """A seen move that no candidate explains exactly (noise in position and heading): the
+    winner then depends on how distance, bearing and heading errors are scaled against each
+    other, so both searches must weigh them the same way, not merely agree at zero error."""
+    observer, other = scene(r, bearing, yo, yt)
+    m = behave(other, observer, (c, a), B)
+    moved = Pose(m.x + dx, m.y + dy, m.yaw + dyaw)
+    assert estimate(GRID, observer, other, moved, B, (0.1, 0.1)) == estimate_naive(GRID, observer, other, moved, B, (0.1, 0.1))
+
+
+def test_the_search_weighs_heading_against_position_errors() -> None:
+    """The same check on a fixed grid of perturbed moves (heading off by up to 0.2 rad, position
+    by 4 cm), independent of hypothesis's draws: with no exact match the winner is set by the
+    error scales, so a scale changed in only one search shows as a disagreement."""
+    observer, other = scene(2.0, 0.4, 0.0, math.pi)
+    disagree = 0
+    for c in (-0.6, 0.0, 0.6):
+        m = behave(other, observer, (c, 0.3), B)
+        for dyaw in (-0.2, -0.08, 0.08, 0.2):
+            for dx in (-0.04, 0.04):
+                moved = Pose(m.x + dx, m.y, m.yaw + dyaw)
+                disagree += estimate(GRID, observer, other, moved, B, (0.0, 0.0)) != estimate_naive(GRID, observer, other, moved, B, (0.0, 0.0))
+    assert disagree == 0
