@@ -7,7 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from model.params import FieldConfig
-from model.protocol import OBJECT, pole_index, trial_targets, walk_targets
+from model.protocol import OBJECT, pole_index, robot_seed, trial_targets, walk_targets
 
 FIELD = FieldConfig()
 seeds = st.integers(0, 2**32 - 1)
@@ -60,3 +60,15 @@ def test_every_pole_and_every_object_slot_occurs() -> None:
 def test_impossible_object_count_is_refused() -> None:
     with pytest.raises(ValueError, match="without two in a row"):
         trial_targets(1, FIELD, n_tasks=4, n_objects=3)
+
+
+def test_the_robot_seed_scheme_is_frozen_because_logs_are_re_run_from_it() -> None:
+    """An export records each trial's seed; `hai resimulate` rebuilds the robot's draws from it
+    with this function. Any change to the scheme (the spawn key, the default restarts, the
+    word size) silently breaks the re-simulation of every trial logged before it, so the
+    values below were recorded once (2026-12-16) and must never be edited to make a change pass."""
+    assert robot_seed(20261216, 1) == 6803862549022862081
+    assert robot_seed(20261216, 1, restarts=1) == 8931493079379774221
+    assert robot_seed(20261216, 2) == 4786564560689997892
+    assert robot_seed(0, 0) == 2120513025230321909
+    assert all(0 <= robot_seed(s, t) < 2**63 for s in (0, 1, 2**40) for t in (1, 2, 3))  # fits a signed 64-bit column
