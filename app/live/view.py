@@ -12,6 +12,7 @@ from typing import Protocol
 
 import numpy as np
 import viser
+from viser._messages import SetCameraLookAtMessage, SetCameraPositionMessage
 
 from app.flow import SceneView
 from app.settings import EYE_HEIGHT, HORIZONTAL_FOV_DEG
@@ -86,6 +87,16 @@ def horizontal_to_vertical_fov(h_fov: float, aspect: float) -> float:
 def yaw_wxyz(yaw: float) -> tuple[float, float, float, float]:
     """Quaternion of a rotation by `yaw` about +z."""
     return (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+
+
+def _reports(cam: "Camera", eye: tuple[float, float, float], ahead: tuple[float, float, float]) -> bool:
+    """The browser's last camera report already shows this view (else it is sent again:
+    the server owns the camera, whatever the browser did with it)."""
+    try:
+        got = (*cam.position.tolist(), *cam.look_at.tolist())  # type: ignore[attr-defined]
+    except AssertionError:  # no report yet
+        return False
+    return max(abs(a - b) for a, b in zip(got, (*eye, *ahead))) < 1e-5
 
 
 class Camera(Protocol):
@@ -196,13 +207,24 @@ class ParticipantScene:
             cam.fov = horizontal_to_vertical_fov(H_FOV, aspect)
             self._aspect = aspect
         yaw = pose.yaw + face_offset
-        eye = np.array([pose.x, pose.y, EYE_HEIGHT])
-        ahead = eye + LOOK_DISTANCE * np.array([math.cos(yaw), math.sin(yaw), 0.0])
+        eye = (pose.x, pose.y, EYE_HEIGHT)
+        ahead = (pose.x + LOOK_DISTANCE * math.cos(yaw), pose.y + LOOK_DISTANCE * math.sin(yaw), EYE_HEIGHT)
         view = (pose.x, pose.y, yaw)
         moved = view != self._view
         self._view = view
-        cam.position = eye
-        cam.look_at = ahead
+        conn = getattr(self.client, "_websock_connection", None) if isinstance(self.client, viser.ClientHandle) else None
+        if conn is None:  # a recording's camera: its setters record the move
+            cam.position = np.array(eye)
+            cam.look_at = np.array(ahead)
+            return moved
+        if not moved and _reports(cam, eye, ahead):
+            return False
+        # The two messages viser's CameraHandle setters end up sending, queued directly: the
+        # setters also re-derive the orientation with numpy three times a frame, which was
+        # most of the loop's time with views open (`hai bench load --views`, py-spy). The
+        # browser reports its camera back, so viser's record of it stays current.
+        conn.queue_message(SetCameraPositionMessage(eye))
+        conn.queue_message(SetCameraLookAtMessage(ahead))
         return moved
 
     def frame(self, view: SceneView) -> bool:
