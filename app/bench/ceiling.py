@@ -38,11 +38,11 @@ def holds(r: dict[str, Any]) -> tuple[bool, str]:
     return not why, "; ".join(why)
 
 
-def run_steps(counts: list[int], minutes: float, *, json_out: bool, warmup: float) -> dict[str, Any]:
+def run_steps(counts: list[int], minutes: float, *, json_out: bool, warmup: float, views: bool = False) -> dict[str, Any]:
     steps = []
     for n in counts:
         print(f"--- step: {n} participants (load average {os.getloadavg()[0]:.2f}) ---", file=sys.stderr if json_out else sys.stdout, flush=True)
-        r = run_load(n, minutes, json_out=False, warmup=warmup, to_stderr=json_out)
+        r = run_load(n, minutes, json_out=False, warmup=warmup, to_stderr=json_out, views=views)
         ok, why = holds(r)
         ticks_per_s = r["ticks"] / (minutes * 60.0)
         # CPU per tick run: the server's cost that does not depend on how much CPU the
@@ -62,6 +62,7 @@ def run_steps(counts: list[int], minutes: float, *, json_out: bool, warmup: floa
     full_core = int(1000.0 / (20 * least["cpu_ms_per_tick"])) if least["cpu_ms_per_tick"] else None
     ceiling = {
         "ceiling": True,
+        "views": views,
         "participants_within_budget": best["step"] if best else 0,
         "breaks_at": broke["step"] if broke else None,
         "breaks_because": broke["why_not"] if broke else None,

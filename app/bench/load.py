@@ -15,7 +15,10 @@ What it does:
    that would add load which real browsers do not cause), dead-reckoned with its own keys.
    A task still not reached after `TASK_TIMEOUT` s is skipped through the experimenter API.
    As in `hai bench server`, the 3D view (the viser websocket) is not opened: the load is
-   the tick loop, the key websockets, the sample writer and the phase flow.
+   the tick loop, the key websockets, the sample writer and the phase flow. With
+   ``--views`` each page also opens its view through the proxy and reads every frame (the
+   server builds the scene and sends 40 frames a second, as for a browser; drawing them is
+   the participant's computer's work and is left out).
 3. After a warm-up the server's timing record is reset and the server's memory is read;
    the run lasts `--minutes`; then the memory is read again, the participants close their
    pages (the server logs `paused`), the server is stopped cleanly (SIGINT) and the file
@@ -78,7 +81,7 @@ def cpu_seconds(pid: int) -> float:
 # --- the run -----------------------------------------------------------------------------------
 
 
-async def _drive(srv: "BenchServer", n: int, minutes: float, warmup: float, log: Any) -> dict[str, Any]:
+async def _drive(srv: "BenchServer", n: int, minutes: float, warmup: float, log: Any, views: bool = False) -> dict[str, Any]:
     import httpx
 
     from app.settings import Settings
@@ -94,7 +97,7 @@ async def _drive(srv: "BenchServer", n: int, minutes: float, warmup: float, log:
     stop = asyncio.Event()
     out: dict[str, Any] = {}
     async with httpx.AsyncClient(timeout=30) as http:
-        ctx = Ctx(srv, eyes, stop, srv.base.replace("http://", "ws://"), fld, http)
+        ctx = Ctx(srv, eyes, stop, srv.base.replace("http://", "ws://"), fld, http, views=views)
         readies = [asyncio.Event() for _ in walkers]
         tasks = [asyncio.create_task(walker(w, ctx, r)) for w, r in zip(walkers, readies)]
         try:
@@ -219,7 +222,8 @@ def _pct(a: float, b: float) -> float:
     return (b - a) / a * 100.0 if a else float("nan")
 
 
-def run_load(participants: int, minutes: float, *, json_out: bool, warmup: float = 10.0, to_stderr: bool = False) -> dict[str, Any]:
+def run_load(participants: int, minutes: float, *, json_out: bool, warmup: float = 10.0, to_stderr: bool = False,
+             views: bool = False) -> dict[str, Any]:
     from app.bench.harness import CLIENT_NICE, SERVER_NICE, BenchServer, rounded
 
     log = sys.stderr if (json_out or to_stderr) else sys.stdout
@@ -228,7 +232,7 @@ def run_load(participants: int, minutes: float, *, json_out: bool, warmup: float
     rss_idle = rss_mb(srv.proc.pid)  # started, no participant yet
     own = os.getpriority(os.PRIO_PROCESS, 0)
     try:
-        print(f"hai bench load: {participants} participants for {minutes:g} min on {os.cpu_count()} CPUs "
+        print(f"hai bench load: {participants} participants{' with 3D views' if views else ''} for {minutes:g} min on {os.cpu_count()} CPUs "
               f"(load {os.getloadavg()[0]:.2f}), server pid {srv.proc.pid} at "
               f"{'nice ' + str(SERVER_NICE) if srv.niced else 'normal priority'}", file=log, flush=True)
         # The simulated participants stand for browsers on other computers: they yield the CPU to the server.
@@ -236,7 +240,7 @@ def run_load(participants: int, minutes: float, *, json_out: bool, warmup: float
         try:
             # Bounded in time: warm-up, the run, and generous margins for start-up and the end.
             limit = 120 + warmup + minutes * 60 + 5 * participants
-            got = asyncio.run(asyncio.wait_for(_drive(srv, participants, minutes, warmup, log), limit))
+            got = asyncio.run(asyncio.wait_for(_drive(srv, participants, minutes, warmup, log, views), limit))
         finally:
             try:
                 os.setpriority(os.PRIO_PROCESS, 0, own)
@@ -294,6 +298,9 @@ def run_load(participants: int, minutes: float, *, json_out: bool, warmup: float
         "questionnaires": sum(w.questionnaires for w in walkers),
         "participants_finished": sum(w.participants_done for w in walkers),
         "messages_sent": sum(w.sent for w in walkers),
+        "views": views,
+        "view_messages": sum(w.view_messages for w in walkers),
+        "view_mib": round(sum(w.view_bytes for w in walkers) / 2**20, 2),
         "error_replies": sum(w.errors_received for w in walkers),
         "malformed_messages": idle.get("malformed_messages"),
         "server_priority": f"nice {SERVER_NICE}" if srv.niced else "normal",
@@ -328,6 +335,7 @@ def _print_table(r: dict[str, Any], series: list[tuple[float, float]], out: Any)
         ("progress", f"{r['tasks_reached']} tasks reached, {r['tasks_skipped']} skipped, {r['phases_done']} phases done, "
                      f"{r['questionnaires']} questionnaires, {r['participants_finished']} participants finished", "", ""),
         ("messages", f"{r['messages_sent']} sent, {r['error_replies']} error replies, {r['malformed_messages']} malformed", "", ""),
+        ("3D views", f"{r['view_messages']} viser messages read, {r['view_mib']} MiB" if r["views"] else "not opened (--views opens them)", "", ""),
     ]
     print(f"hai bench load: {r['participants']} participants, {r['minutes']:g} min measured, {r['cpus']} CPUs, "
           f"load {r['load_avg_1m']:.2f}, server {r['server_priority']}", file=out)

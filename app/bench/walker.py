@@ -92,6 +92,8 @@ class Walker:
     errors_received: int = 0
     questionnaires: int = 0
     participants_done: int = 0
+    view_messages: int = 0
+    view_bytes: int = 0
 
 
 @dataclass
@@ -102,6 +104,7 @@ class Ctx:
     ws_url: str
     field: Any
     http: Any  # httpx.AsyncClient
+    views: bool = False  # also open the 3D view (the viser websocket) and read its frames
 
 
 def _predict(row: tuple[Any, ...], key_log: list[tuple[float, str]], now: float, fld: Any) -> tuple[float, float, float]:
@@ -195,6 +198,7 @@ async def _page(w: Walker, ctx: Ctx) -> str:
                     w.errors_received += 1
 
         reader = asyncio.create_task(read())
+        viewer = asyncio.create_task(_view(w, ctx)) if ctx.views else None
         start_at: float | None = None
         look_until = focus_back = 0.0
         try:
@@ -251,8 +255,30 @@ async def _page(w: Walker, ctx: Ctx) -> str:
             return "stop"
         finally:
             ctx.eyes.want.pop(w.pid, None)
-            reader.cancel()
-            await asyncio.gather(reader, return_exceptions=True)
+            tasks = [reader] + ([viewer] if viewer is not None else [])
+            for task in tasks:
+                task.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+
+
+async def _view(w: Walker, ctx: Ctx) -> None:
+    """The page's 3D view as the server sees it: viser's websocket through the proxy, every
+    frame read (and dropped: drawing it is the participant's computer's work, not the server's)."""
+    import msgspec
+    import viser
+    import websockets
+    from viser._messages import ViewerCameraMessage
+
+    # A browser's viser client reports its camera and canvas at once; the server's camera
+    # handle has no state (and the scene sends no frame) until it has.
+    hello = ViewerCameraMessage(wxyz=(1.0, 0.0, 0.0, 0.0), position=(0.0, 0.0, 1.6), fov=1.0, near=0.01, far=100.0,
+                                image_height=270, image_width=480, look_at=(1.0, 0.0, 1.6), up_direction=(0.0, 0.0, 1.0))
+    async with websockets.connect(f"{ctx.ws_url}{w.path}/viser", subprotocols=[f"viser-v{viser.__version__}"],  # type: ignore[list-item]
+                                  open_timeout=30, close_timeout=5, max_size=None, compression=None) as v:
+        await v.send(msgspec.msgpack.encode(hello.as_serializable_dict()))
+        async for data in v:
+            w.view_messages += 1
+            w.view_bytes += len(data)
 
 
 async def walker(w: Walker, ctx: Ctx, ready: asyncio.Event) -> None:

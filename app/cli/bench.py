@@ -50,6 +50,7 @@ def bench_load(
     minutes: float = typer.Option(5.0, "--minutes", min=0.01, help="measured minutes (after the warm-up)"),
     warmup: float = typer.Option(10.0, "--warmup", min=0.0, help="seconds between all phases running and the start of the measurement"),
     json_out: bool = typer.Option(False, "--json", help="last line: one JSON object"),
+    views: bool = typer.Option(False, "--views", help="each page also opens its 3D view (viser's frames, read and dropped)"),
 ) -> None:
     """N participants over real websockets for M minutes: lost rows, tick lateness, server CPU and memory.
 
@@ -65,11 +66,11 @@ def bench_load(
     if len(counts) == 1:
         from app.bench.load import run_load
 
-        run_load(counts[0], minutes, json_out=json_out, warmup=warmup)
+        run_load(counts[0], minutes, json_out=json_out, warmup=warmup, views=views)
         return
     from app.bench.ceiling import run_steps
 
-    run_steps(counts, minutes, json_out=json_out, warmup=warmup)
+    run_steps(counts, minutes, json_out=json_out, warmup=warmup, views=views)
 
 
 @bench.command("fit")
