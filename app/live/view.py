@@ -8,6 +8,7 @@ every frame, whatever the browser reports back.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
@@ -197,15 +198,20 @@ class ParticipantScene:
             self._robot_pose = pose
 
     def set_camera(self, pose: Pose, face_offset: float) -> bool:
-        """Point the camera; True if it moved (viser sends nothing for an unchanged camera)."""
+        """Point the camera; True if it moved."""
+        moved, send = self._camera_update(pose, face_offset)
+        if send is not None:
+            send()
+        return moved
+
+    def _camera_update(self, pose: Pose, face_offset: float) -> tuple[bool, Callable[[], None] | None]:
+        """Whether the view moved, and what to send for it (None: the browser shows it already)."""
         cam = self.camera
         try:
             aspect = cam.image_width / max(cam.image_height, 1)
         except AssertionError:  # no camera report yet
             aspect = 16 / 9
-        if abs(aspect - self._aspect) > 1e-3:
-            cam.fov = horizontal_to_vertical_fov(H_FOV, aspect)
-            self._aspect = aspect
+        fov = horizontal_to_vertical_fov(H_FOV, aspect) if abs(aspect - self._aspect) > 1e-3 else None
         yaw = pose.yaw + face_offset
         eye = (pose.x, pose.y, EYE_HEIGHT)
         ahead = (pose.x + LOOK_DISTANCE * math.cos(yaw), pose.y + LOOK_DISTANCE * math.sin(yaw), EYE_HEIGHT)
@@ -213,25 +219,40 @@ class ParticipantScene:
         moved = view != self._view
         self._view = view
         conn = getattr(self.client, "_websock_connection", None) if isinstance(self.client, viser.ClientHandle) else None
-        if conn is None:  # a recording's camera: its setters record the move
-            cam.position = np.array(eye)
-            cam.look_at = np.array(ahead)
-            return moved
-        if not moved and _reports(cam, eye, ahead):
-            return False
-        # The two messages viser's CameraHandle setters end up sending, queued directly: the
-        # setters also re-derive the orientation with numpy three times a frame, which was
-        # most of the loop's time with views open (`hai bench load --views`, py-spy). The
-        # browser reports its camera back, so viser's record of it stays current.
-        conn.queue_message(SetCameraPositionMessage(eye))
-        conn.queue_message(SetCameraLookAtMessage(ahead))
-        return moved
+        if conn is not None and fov is None and not moved and _reports(cam, eye, ahead):
+            return False, None
+
+        def send() -> None:
+            if fov is not None:
+                cam.fov = fov
+                self._aspect = aspect
+            if conn is None:  # a recording's camera: its setters record the move
+                cam.position = np.array(eye)
+                cam.look_at = np.array(ahead)
+                return
+            # The two messages viser's CameraHandle setters end up sending, queued directly:
+            # the setters also re-derive the orientation with numpy three times a frame, most
+            # of the loop's time with views open (`hai bench load --views`, py-spy). The
+            # browser reports its camera back, so viser's record of it stays current.
+            conn.queue_message(SetCameraPositionMessage(eye))
+            conn.queue_message(SetCameraLookAtMessage(ahead))
+
+        return moved, send
+
+    def _robot_shown(self, pose: Pose | None) -> bool:
+        return (not self._robot_visible) if pose is None else (self._robot_visible and pose == self._robot_pose)
 
     def frame(self, view: SceneView) -> bool:
-        """Write one frame atomically and send it now (no batching delay); True if the camera moved."""
+        """Write one frame atomically and send it now (no batching delay); True if the camera moved.
+
+        A frame that changes nothing is not written: each written one wakes viser's thread twice."""
+        moved, send = self._camera_update(view.pose, view.face_offset)
+        if send is None and view.target == self._target and self._robot_shown(view.robot):
+            return moved
         with self.client.atomic():
             self.set_target(view.target)
             self.set_robot(view.robot)
-            moved = self.set_camera(view.pose, view.face_offset)
+            if send is not None:
+                send()
         self.client.flush()
         return moved
