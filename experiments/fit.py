@@ -48,6 +48,10 @@ class FitSettings:
     temperature: float = 0.15
     #: The clearance's prior: the population's (docs/MODEL.md), a normal clipped to its range.
     clearance_prior: Spread = PopulationConfig().clearance
+    #: Draws of the participant's unlogged perception error the state is averaged over
+    #: (experiments/fit_perception.py, docs/FIT.md); 0: the state from the logged poses only.
+    perception_draws: int = 0
+    perception_seed: int = 0  # the draws' generator: a fit is reproducible
 
 
 def clearance_prior(spread: Spread, grid: np.ndarray = CLEAR_GRID) -> np.ndarray:
@@ -80,6 +84,9 @@ class TrialSeries:
     #: index into the participant's search offsets (0: the heading is kept)
     clear_shift: np.ndarray
     seen_v: list[tuple[float, float, float, float]]  # per scored row: robot relative x, y and its seen velocity
+    #: per estimator update (row order): the row t and the poses h saw, me, robot before, robot
+    #: now (x, y, yaw each); what experiments/fit_perception.py re-runs with perception errors
+    est_obs: np.ndarray | None = None
 
 
 def _wrap(a: np.ndarray | float) -> Any:
@@ -121,6 +128,7 @@ def series(rows: pd.DataFrame, settings: FitSettings = FitSettings()) -> TrialSe
     bins = -np.pi + (np.arange(HEADING_BINS) + 0.5) * (2 * np.pi / HEADING_BINS)
     seen_before: Pose | None = None
     v = (0.0, 0.0)
+    obs: list[tuple[float, ...]] = []
     onset = b.onset_distance if b.onset_distance is not None else math.inf
     for t in range(1, n):
         if "task_start" in events[t] or "resumed" in events[t] or tasks[t] != tasks[t - 1] or math.isnan(rx[t - 1]):
@@ -135,6 +143,7 @@ def series(rows: pd.DataFrame, settings: FitSettings = FitSettings()) -> TrialSe
             seen_before = Pose(home[0], home[1], facing(home, start))
         v = (tau_keep * v[0] + (1 - tau_keep) * (seen.x - seen_before.x) / DT, tau_keep * v[1] + (1 - tau_keep) * (seen.y - seen_before.y) / DT)
         est.update(me, seen_before, seen)
+        obs.append((t, *me, *seen_before, *seen))
         seen_before = seen
         out.est_a[t] = est.est[1]
         if objects[t]:
@@ -154,6 +163,7 @@ def series(rows: pd.DataFrame, settings: FitSettings = FitSettings()) -> TrialSe
         out.yaw_prev[t] = me.yaw
         out.lik[t] = True
         out.seen_v.append((rxr, ryr, v[0], v[1]))
+    out.est_obs = np.array(obs, float).reshape(-1, 10)
     idx = np.flatnonzero(out.lik)
     reach = _reachable(bins, out.goal[idx], out.grad[:, idx], cfg.goal_weight_pole, cfg.social_gain)
     out.clear_shift = _clear_shifts(bins, out.seen_v, field.walk_speed, clears, reach)
@@ -216,8 +226,10 @@ def _clear_shifts(bins: np.ndarray, seen: list[tuple[float, float, float, float]
     return out
 
 
-def _states(s: TrialSeries, psi: np.ndarray, c0: np.ndarray, pull: float) -> np.ndarray:
-    """c per row for every (psi, c0) of the grid: model/update.py `consider_bounded` vectorised."""
+def _states(s: TrialSeries, psi: np.ndarray, c0: np.ndarray, pull: float, est_a: np.ndarray | None = None) -> np.ndarray:
+    """c per scored row for every (psi, c0) of the grid: model/update.py `consider_bounded`
+    vectorised, driven by `est_a` (default: the estimate from the logged robot poses)."""
+    est_a = s.est_a if est_a is None else est_a
     P, C = np.meshgrid(psi, c0, indexing="ij")
     u_base = np.arctanh(C)
     c = C.copy()
@@ -226,12 +238,27 @@ def _states(s: TrialSeries, psi: np.ndarray, c0: np.ndarray, pull: float) -> np.
     for t in range(len(s.update)):
         if s.update[t]:
             u = np.arctanh(np.clip(c, -0.999999, 0.999999))
-            u += P * (s.est_a[t] - c) + pull * (u_base - u)
+            u += P * (est_a[t] - c) + pull * (u_base - u)
             c = np.tanh(u)
         if s.lik[t]:
             out[k] = c
             k += 1
     return out
+
+
+def expected_states(s: TrialSeries, settings: FitSettings, pull: float) -> np.ndarray:
+    """The state per scored row and grid point averaged over `settings.perception_draws`
+    draws of the participant's perception error (its estimate of the robot differs per draw)."""
+    from experiments.fit_perception import perceived_acceptance, perception_errors
+
+    assert s.est_obs is not None
+    n = len(s.update)
+    errors = perception_errors(settings.participant, n, settings.perception_draws, np.random.default_rng(settings.perception_seed))
+    draws = perceived_acceptance(s.est_obs, n, settings.participant, errors)
+    c = _states(s, PSI_GRID, C0_GRID, pull, draws[0])
+    for est_a in draws[1:]:
+        c += _states(s, PSI_GRID, C0_GRID, pull, est_a)
+    return c / len(draws)
 
 
 def residuals(s: TrialSeries, c: np.ndarray, settings: FitSettings, clearance: int) -> np.ndarray:
@@ -336,7 +363,7 @@ def fit_trial(rows: pd.DataFrame, settings: FitSettings = FitSettings()) -> Tria
     if n < 10:
         raise ValueError(f"only {n} scored ticks near the robot in pole tasks: too few to fit")
     pull = settings.participant.baseline_rate * DT
-    c = _states(s, PSI_GRID, C0_GRID, pull)
+    c = expected_states(s, settings, pull) if settings.perception_draws > 0 else _states(s, PSI_GRID, C0_GRID, pull)
     ll = np.stack([_vm_loglik(residuals(s, c, settings, j)) for j in range(len(CLEAR_GRID))], axis=1)  # (kappa, clearance, psi, c0)
     _, jc, ib, jb = np.unravel_index(np.argmax(ll), ll.shape)
     rho_factor = _ar1_factor(residuals(s, c[:, ib : ib + 1, jb : jb + 1], settings, int(jc))[:, 0, 0])

@@ -3,6 +3,7 @@ recovery study's design on a tuning seed, simulated with or without the particip
 perception error, fitted with the clearance marginalised or known.
 
     nice -n 19 python -m experiments.fit_diagnose --seed 1001 [--no-perception] [--true-clearance]
+        [--perception-draws N] [--temperature T]
 
 Oracle runs only: a real log has the perception error in it and no true clearance. Use
 the tuning seeds (1001-1002), never the measurement seed.
@@ -11,6 +12,7 @@ the tuning seeds (1001-1002), never the measurement seed.
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
@@ -24,11 +26,10 @@ from experiments.simulate import drawn_participants, simulate_frames
 from model.params import ParticipantConfig, Spread
 
 
-def _fit(job: tuple[pd.DataFrame, ParticipantConfig, bool]) -> dict[str, Any]:
-    rows, truth, true_clearance = job
-    settings = FitSettings()
+def _fit(job: tuple[pd.DataFrame, ParticipantConfig, bool, FitSettings]) -> dict[str, Any]:
+    rows, truth, true_clearance, settings = job
     if true_clearance:  # all the prior's mass on the grid value nearest the truth
-        settings = FitSettings(clearance_prior=Spread(mean=truth.behaviour.personal_distance, sd=0.0))
+        settings = replace(settings, clearance_prior=Spread(mean=truth.behaviour.personal_distance, sd=0.0))
     f = fit_trial(rows, settings)
     return {"psi": f.psi, "psi_lo": f.psi_lo, "psi_hi": f.psi_hi, "c0": f.c0, "c0_lo": f.c0_lo, "c0_hi": f.c0_hi,
             "psi_true": truth.psi, "c0_true": truth.initial.c, "scored": f.n_ticks, "rows": len(rows)}  # fmt: skip
@@ -39,6 +40,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1001)
     ap.add_argument("--no-perception", action="store_true", help="the simulated participant sees the robot exactly")
     ap.add_argument("--true-clearance", action="store_true", help="the fit is given each participant's clearance")
+    ap.add_argument("--perception-draws", type=int, default=FitSettings.perception_draws, help="average the state over N perception-error draws")
+    ap.add_argument("--temperature", type=float, default=FitSettings.temperature)
     ap.add_argument("--workers", type=int, default=2)
     a = ap.parse_args()
     if a.seed == 2001:
@@ -51,7 +54,8 @@ def main() -> None:
     sim = simulate_frames(**kw, workers=a.workers, progress=False)
     truth = drawn_participants(**kw)
     rows = sim["samples"][sim["samples"]["phase"] == "trial"]
-    jobs = [(g.sort_values("tick", kind="stable"), truth[pid], a.true_clearance) for (pid, _), g in rows.groupby(["participant_id", "trial"], sort=False)]
+    settings = FitSettings(temperature=a.temperature, perception_draws=a.perception_draws)
+    jobs = [(g.sort_values("tick", kind="stable"), truth[pid], a.true_clearance, settings) for (pid, _), g in rows.groupby(["participant_id", "trial"], sort=False)]
     with ProcessPoolExecutor(a.workers) as pool:
         df = pd.DataFrame(list(pool.map(_fit, jobs)))
     cover = lambda n: float(((df[f"{n}_lo"] <= df[f"{n}_true"]) & (df[f"{n}_true"] <= df[f"{n}_hi"])).mean())  # noqa: E731
