@@ -54,10 +54,12 @@ class FitSettings:
     perception_seed: int = 0  # the draws' generator: a fit is reproducible
 
 
-def clearance_prior(spread: Spread, grid: np.ndarray = CLEAR_GRID) -> np.ndarray:
-    """The clipped normal's mass per grid value: each value takes the half-way cells around
-    it, the ends also the tails beyond (where the clip puts them)."""
+def clearance_prior(spread: Spread, grid: np.ndarray | None = None) -> np.ndarray:
+    """The clipped normal's mass per grid value (default CLEAR_GRID): each value takes the
+    half-way cells around it, the ends also the tails beyond (where the clip puts them)."""
     from scipy.stats import norm
+
+    grid = CLEAR_GRID if grid is None else grid
 
     edges = np.concatenate([[-np.inf], (grid[1:] + grid[:-1]) / 2, [np.inf]])
     if spread.sd == 0:

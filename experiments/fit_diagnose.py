@@ -3,7 +3,7 @@ recovery study's design on a tuning seed, simulated with or without the particip
 perception error, fitted with the clearance marginalised or known.
 
     nice -n 19 python -m experiments.fit_diagnose --seed 1001 [--no-perception] [--true-clearance]
-        [--perception-draws N] [--temperature T]
+        [--perception-draws N] [--temperature T] [--clearance-step 0.05]
 
 Oracle runs only: a real log has the perception error in it and no true clearance. Use
 the tuning seeds (1001-1002), never the measurement seed.
@@ -42,10 +42,15 @@ def main() -> None:
     ap.add_argument("--true-clearance", action="store_true", help="the fit is given each participant's clearance")
     ap.add_argument("--perception-draws", type=int, default=FitSettings.perception_draws, help="average the state over N perception-error draws")
     ap.add_argument("--temperature", type=float, default=FitSettings.temperature)
+    ap.add_argument("--clearance-step", type=float, default=0.1, help="m: the clearance grid's step over 0.7-1.5 m")
     ap.add_argument("--workers", type=int, default=2)
     a = ap.parse_args()
     if a.seed == 2001:
         ap.error("2001 is the measurement seed: diagnose on the tuning seeds")
+    if a.clearance_step != 0.1:  # before the pool forks, like --no-perception
+        import experiments.fit as fit
+
+        fit.CLEAR_GRID = np.round(np.arange(0.7, 1.5 + 1e-9, a.clearance_step), 6)
     if a.no_perception:  # before the pool forks: the workers inherit it
         import model.participant as mp
 
