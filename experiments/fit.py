@@ -51,6 +51,9 @@ class FitSettings:
     #: Draws of the participant's unlogged perception error the state is averaged over
     #: (experiments/fit_perception.py, docs/FIT.md); 0: the state from the logged poses only.
     perception_draws: int = 0
+    #: What is averaged over the draws: the state ("state") or the tempered likelihood of
+    #: each draw's state ("likelihood": a Monte Carlo marginal over the error, draws times the cost).
+    perception_average: str = "state"
     perception_seed: int = 0  # the draws' generator: a fit is reproducible
 
 
@@ -248,15 +251,20 @@ def _states(s: TrialSeries, psi: np.ndarray, c0: np.ndarray, pull: float, est_a:
     return out
 
 
-def expected_states(s: TrialSeries, settings: FitSettings, pull: float) -> np.ndarray:
-    """The state per scored row and grid point averaged over `settings.perception_draws`
-    draws of the participant's perception error (its estimate of the robot differs per draw)."""
+def _acceptance_draws(s: TrialSeries, settings: FitSettings) -> np.ndarray:
+    """(draws, rows): the participant's estimate of the robot per draw of its perception error."""
     from experiments.fit_perception import perceived_acceptance, perception_errors
 
     assert s.est_obs is not None
     n = len(s.update)
     errors = perception_errors(settings.participant, n, settings.perception_draws, np.random.default_rng(settings.perception_seed))
-    draws = perceived_acceptance(s.est_obs, n, settings.participant, errors)
+    return perceived_acceptance(s.est_obs, n, settings.participant, errors)
+
+
+def expected_states(s: TrialSeries, settings: FitSettings, pull: float) -> np.ndarray:
+    """The state per scored row and grid point averaged over `settings.perception_draws`
+    draws of the participant's perception error (its estimate of the robot differs per draw)."""
+    draws = _acceptance_draws(s, settings)
     c = _states(s, PSI_GRID, C0_GRID, pull, draws[0])
     for est_a in draws[1:]:
         c += _states(s, PSI_GRID, C0_GRID, pull, est_a)
@@ -365,13 +373,26 @@ def fit_trial(rows: pd.DataFrame, settings: FitSettings = FitSettings()) -> Tria
     if n < 10:
         raise ValueError(f"only {n} scored ticks near the robot in pole tasks: too few to fit")
     pull = settings.participant.baseline_rate * DT
-    c = expected_states(s, settings, pull) if settings.perception_draws > 0 else _states(s, PSI_GRID, C0_GRID, pull)
-    ll = np.stack([_vm_loglik(residuals(s, c, settings, j)) for j in range(len(CLEAR_GRID))], axis=1)  # (kappa, clearance, psi, c0)
+    if settings.perception_average not in ("state", "likelihood"):
+        raise ValueError(f"perception_average is 'state' or 'likelihood', not {settings.perception_average!r}")
+    mean_state = settings.perception_draws > 0 and settings.perception_average == "state"
+    c = expected_states(s, settings, pull) if mean_state else _states(s, PSI_GRID, C0_GRID, pull)
+    ll = _loglik(s, c, settings)
     _, jc, ib, jb = np.unravel_index(np.argmax(ll), ll.shape)
-    rho_factor = _ar1_factor(residuals(s, c[:, ib : ib + 1, jb : jb + 1], settings, int(jc))[:, 0, 0])
+    factor = _ar1_factor(residuals(s, c[:, ib : ib + 1, jb : jb + 1], settings, int(jc))[:, 0, 0]) * settings.temperature
+    if settings.perception_draws > 0 and settings.perception_average == "likelihood":
+        from scipy.special import logsumexp
+
+        tempered = [factor * _loglik(s, _states(s, PSI_GRID, C0_GRID, pull, a), settings) for a in _acceptance_draws(s, settings)]
+        ll = (logsumexp(np.stack(tempered), axis=0) - math.log(len(tempered))) / factor  # untempered again for summarise
     with np.errstate(divide="ignore"):
         log_prior = np.log(clearance_prior(settings.clearance_prior))
-    return summarise(ll, rho_factor * settings.temperature, n, log_prior)
+    return summarise(ll, factor, n, log_prior)
+
+
+def _loglik(s: TrialSeries, c: np.ndarray, settings: FitSettings) -> np.ndarray:
+    """(kappa, clearance, psi, c0): the summed log-likelihood of the states c."""
+    return np.stack([_vm_loglik(residuals(s, c, settings, j)) for j in range(len(CLEAR_GRID))], axis=1)
 
 
 def profile(fit: TrialFit) -> dict[str, np.ndarray]:

@@ -3,7 +3,7 @@ recovery study's design on a tuning seed, simulated with or without the particip
 perception error, fitted with the clearance marginalised or known.
 
     nice -n 19 python -m experiments.fit_diagnose --seed 1001 [--no-perception] [--true-clearance]
-        [--perception-draws N] [--temperature T] [--clearance-step 0.05]
+        [--perception-draws N [--perception-average likelihood]] [--temperature T] [--clearance-step 0.05]
 
 Oracle runs only: a real log has the perception error in it and no true clearance. Use
 the tuning seeds (1001-1002), never the measurement seed.
@@ -41,6 +41,7 @@ def main() -> None:
     ap.add_argument("--no-perception", action="store_true", help="the simulated participant sees the robot exactly")
     ap.add_argument("--true-clearance", action="store_true", help="the fit is given each participant's clearance")
     ap.add_argument("--perception-draws", type=int, default=FitSettings.perception_draws, help="average the state over N perception-error draws")
+    ap.add_argument("--perception-average", choices=["state", "likelihood"], default="state", help="what the draws average")
     ap.add_argument("--temperature", type=float, default=FitSettings.temperature)
     ap.add_argument("--clearance-step", type=float, default=0.1, help="m: the clearance grid's step over 0.7-1.5 m")
     ap.add_argument("--workers", type=int, default=2)
@@ -59,7 +60,7 @@ def main() -> None:
     sim = simulate_frames(**kw, workers=a.workers, progress=False)
     truth = drawn_participants(**kw)
     rows = sim["samples"][sim["samples"]["phase"] == "trial"]
-    settings = FitSettings(temperature=a.temperature, perception_draws=a.perception_draws)
+    settings = FitSettings(temperature=a.temperature, perception_draws=a.perception_draws, perception_average=a.perception_average)
     jobs = [(g.sort_values("tick", kind="stable"), truth[pid], a.true_clearance, settings) for (pid, _), g in rows.groupby(["participant_id", "trial"], sort=False)]
     with ProcessPoolExecutor(a.workers) as pool:
         df = pd.DataFrame(list(pool.map(_fit, jobs)))

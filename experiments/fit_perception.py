@@ -1,4 +1,4 @@
-"""The participant's unlogged perception error, for the fit (docs/FIT.md, "Perception ensemble").
+"""The participant's unlogged perception error, for the fit (docs/FIT.md, "Tried since").
 
 The simulated participant estimates the robot's acceptance from the robot's poses as it
 perceives them, each with an Ornstein-Uhlenbeck error (model/participant.py `perceive`:
@@ -6,7 +6,8 @@ sd `perceive_pos_sd` in x and y, `perceive_yaw_sd_deg` in yaw, correlation time
 `perceive_tau`). The log records the robot's true poses, so the estimate the participant
 acted on is not in it. This module draws that error with the model's own process, re-runs
 the participant's estimator h on the perturbed poses, and returns one acceptance series per
-draw: an ensemble over what the log does not record, to average the fit's state over.
+draw: an ensemble over what the log does not record, to average the fit's state or its
+likelihood over (both measured, neither on by default).
 """
 
 from __future__ import annotations

@@ -1,6 +1,7 @@
 """The fit's perception ensemble (experiments/fit_perception.py, docs/FIT.md): with no
 perception error it is the fit's own estimate and state; with the model's error its draws
-differ from each other, and the fit with the ensemble still fits."""
+differ from each other, and the fit with the ensemble still fits; averaging the likelihood
+over draws of no error is the single-draw fit."""
 
 from __future__ import annotations
 
@@ -60,3 +61,17 @@ def test_the_draws_differ_and_the_fit_is_reproducible(rows: pd.DataFrame) -> Non
     a, b = fit_trial(rows, settings), fit_trial(rows, settings)
     assert np.array_equal(a.posterior, b.posterior)
     assert a.psi_lo <= a.psi <= a.psi_hi and a.c0_lo <= a.c0 <= a.c0_hi
+
+
+def test_with_zero_error_the_likelihood_average_is_the_single_draw_fit(rows: pd.DataFrame) -> None:
+    quiet = ParticipantConfig(perceive_pos_sd=0.0, perceive_yaw_sd_deg=0.0)
+    single = fit_trial(rows, FitSettings(participant=quiet))
+    averaged = fit_trial(rows, FitSettings(participant=quiet, perception_draws=2, perception_average="likelihood"))
+    assert averaged.temper == single.temper
+    assert averaged.loglik == pytest.approx(single.loglik, rel=1e-9, abs=1e-6)
+    assert averaged.posterior == pytest.approx(single.posterior, abs=1e-9)
+
+
+def test_an_unknown_average_is_refused(rows: pd.DataFrame) -> None:
+    with pytest.raises(ValueError, match="perception_average"):
+        fit_trial(rows, FitSettings(perception_draws=2, perception_average="median"))
