@@ -12,6 +12,7 @@ from typing import Protocol
 
 import numpy as np
 import viser
+from viser._messages import SetCameraLookAtMessage, SetCameraPositionMessage
 
 from app.flow import SceneView
 from app.settings import EYE_HEIGHT, HORIZONTAL_FOV_DEG
@@ -88,6 +89,16 @@ def yaw_wxyz(yaw: float) -> tuple[float, float, float, float]:
     return (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
 
 
+def _reports(cam: "Camera", eye: tuple[float, float, float], ahead: tuple[float, float, float]) -> bool:
+    """The browser's last camera report already shows this view (else it is sent again:
+    the server owns the camera, whatever the browser did with it)."""
+    try:
+        got = (*cam.position.tolist(), *cam.look_at.tolist())  # type: ignore[attr-defined]
+    except AssertionError:  # no report yet
+        return False
+    return max(abs(a - b) for a, b in zip(got, (*eye, *ahead))) < 1e-5
+
+
 class Camera(Protocol):
     """What the scene writes to a camera: a client's `viser.CameraHandle`, or a recording's."""
 
@@ -153,6 +164,7 @@ class ParticipantScene:
         self._robot_visible = True
         self._robot_pose: Pose | None = None
         self._aspect = 0.0
+        self._view: tuple[float, float, float] | None = None  # the camera's (x, y, yaw) last set
         self.set_robot(None)
 
     def set_target(self, target: str | None) -> None:
@@ -184,7 +196,8 @@ class ParticipantScene:
             self.robot.wxyz = yaw_wxyz(pose.yaw)
             self._robot_pose = pose
 
-    def set_camera(self, pose: Pose, face_offset: float) -> None:
+    def set_camera(self, pose: Pose, face_offset: float) -> bool:
+        """Point the camera; True if it moved (viser sends nothing for an unchanged camera)."""
         cam = self.camera
         try:
             aspect = cam.image_width / max(cam.image_height, 1)
@@ -194,15 +207,31 @@ class ParticipantScene:
             cam.fov = horizontal_to_vertical_fov(H_FOV, aspect)
             self._aspect = aspect
         yaw = pose.yaw + face_offset
-        eye = np.array([pose.x, pose.y, EYE_HEIGHT])
-        ahead = eye + LOOK_DISTANCE * np.array([math.cos(yaw), math.sin(yaw), 0.0])
-        cam.position = eye
-        cam.look_at = ahead
+        eye = (pose.x, pose.y, EYE_HEIGHT)
+        ahead = (pose.x + LOOK_DISTANCE * math.cos(yaw), pose.y + LOOK_DISTANCE * math.sin(yaw), EYE_HEIGHT)
+        view = (pose.x, pose.y, yaw)
+        moved = view != self._view
+        self._view = view
+        conn = getattr(self.client, "_websock_connection", None) if isinstance(self.client, viser.ClientHandle) else None
+        if conn is None:  # a recording's camera: its setters record the move
+            cam.position = np.array(eye)
+            cam.look_at = np.array(ahead)
+            return moved
+        if not moved and _reports(cam, eye, ahead):
+            return False
+        # The two messages viser's CameraHandle setters end up sending, queued directly: the
+        # setters also re-derive the orientation with numpy three times a frame, which was
+        # most of the loop's time with views open (`hai bench load --views`, py-spy). The
+        # browser reports its camera back, so viser's record of it stays current.
+        conn.queue_message(SetCameraPositionMessage(eye))
+        conn.queue_message(SetCameraLookAtMessage(ahead))
+        return moved
 
-    def frame(self, view: SceneView) -> None:
-        """Write one frame atomically and send it now (no batching delay)."""
+    def frame(self, view: SceneView) -> bool:
+        """Write one frame atomically and send it now (no batching delay); True if the camera moved."""
         with self.client.atomic():
             self.set_target(view.target)
             self.set_robot(view.robot)
-            self.set_camera(view.pose, view.face_offset)
+            moved = self.set_camera(view.pose, view.face_offset)
         self.client.flush()
+        return moved
