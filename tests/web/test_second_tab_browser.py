@@ -72,6 +72,19 @@ def test_a_second_tab_takes_over_at_once_and_the_old_one_stops(server: ServerPro
         old.wait_for_function(READY, timeout=10_000)
         new.wait_for_url(f"**/p/{p.token}/elsewhere", timeout=3_000)
     finally:
-        if ctx2 is not ctx1:
-            ctx2.close()
-        ctx1.close()
+        for ctx in {id(c): c for c in (ctx2, ctx1)}.values():
+            _close(ctx)
+
+
+def _close(ctx: Any) -> None:
+    """Unload each page before closing its context. Closing a context while its page still
+    ran viser's client in software WebGL hung in Chromium twice in CI (context.close() never
+    returned until the 300 s test timeout); leaving the page first ends its render loop and
+    its websockets, and the navigation has a timeout of its own."""
+    for page in list(ctx.pages):
+        try:
+            page.goto("about:blank", timeout=15_000)
+        except Exception as e:  # noqa: BLE001 - the close below is what matters; say why it may hang
+            print(f"unloading {page.url} before closing its context failed: {e}")
+        page.close()
+    ctx.close()
