@@ -250,3 +250,33 @@ def test_rows_around_queued_operations_are_all_committed_in_order(settings: Sett
     finally:
         other.close()
         st.close()
+
+
+@pytest.mark.postgres
+def test_a_fenced_writer_writes_only_for_participants_whose_lease_it_holds(tmp_path: Path, pg_url: str) -> None:
+    """After `fence(owner)`, each commit writes the rows (and applies the operations) only of
+    participants whose lease that owner holds in the database: a frozen server that lost a
+    lease must not write over the server that took the participant over."""
+    from app.store.leases import take
+
+    st = Store(Settings(data=tmp_path / "data", database_url=pg_url), writer=True)
+    other = Store(Settings(data=tmp_path / "data2", database_url=pg_url))
+    try:
+        for pid in ("MINE", "THEIRS"):
+            st.create_participant(ParticipantCreate(id=pid, conditions="RW", skip_familiarization=True, skip_practice=True))
+        with st._w.begin() as conn:  # the two leases, as two servers would have taken them
+            assert take(conn, "MINE", "server-a", 60.0, "peek").taken
+            assert take(conn, "THEIRS", "server-b", 60.0, "peek").taken
+        st.writer.fence("server-a")  # type: ignore[union-attr]
+        for k in range(5):
+            st.append(_row("MINE", k, phase="trial", trial=1))
+            st.append(_row("THEIRS", k, phase="trial", trial=1))
+        theirs = st.submit(StartPhase("THEIRS", TRIAL_1, 1.0), urgent=True)
+        mine = st.submit(StartPhase("MINE", TRIAL_1, 1.0), urgent=True)
+        assert mine.result(10) is True and theirs.result(10) is False
+        assert st.writer.flush()  # type: ignore[union-attr]
+        assert other.sample_count("MINE") == 5 and other.sample_count("THEIRS") == 0
+        assert st.writer.rows_fenced == 5  # type: ignore[union-attr]
+    finally:
+        other.close()
+        st.close()
