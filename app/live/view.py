@@ -1,8 +1,8 @@
 """One participant's 3D view (docs/PROTOCOL.md) as client-scoped viser nodes, and its first-person camera.
 
 Every node is added through the participant's own ``ClientHandle``, so participants never
-see each other's robot, target or camera. The server owns the camera: it is written on
-every frame, whatever the browser reports back.
+see each other's robot, target or camera. The server owns the camera: it is sent again
+whenever the view moved or the browser's report of it differs, whatever the browser did.
 """
 
 from __future__ import annotations
