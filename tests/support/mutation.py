@@ -6,8 +6,12 @@ files that cover it, so a mutant of the writer never waits for the model's simul
 and a group's results do not depend on another's tests. mutmut then runs, for each
 mutant, only the tests of its group that reach the mutated function.
 
-    python tests/support/mutation.py run [GROUP ...]   # mutate and test (cached per group)
-    python tests/support/mutation.py score             # per-module shares and the total
+    python tests/support/mutation.py run [GROUP ...]          # mutate and test (cached per group)
+    python tests/support/mutation.py run GROUP NAME [NAME ...]  # (re-)run these mutants only
+    python tests/support/mutation.py score                    # per-module shares and the total
+
+A NAME is a mutant's name or a glob (``'model.participant.*'``); named mutants are run
+again even if they have a result. MUTATION_NICE sets the nice level (default 15).
 
 The last line of `score` is the share of mutants killed. A timeout counts as killed (the
 mutant made a test hang, which fails the run); a mutant that no test runs counts as
@@ -20,6 +24,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 import time
@@ -59,24 +64,41 @@ use_git_change_detection = false
 """
 
 
-def run(groups: list[str], jobs: int) -> int:
+def _link(at: Path, to: Path) -> None:
+    # A cache copied from another checkout keeps links to that checkout's code and tests:
+    # re-point them, or its mutants would be tested against someone else's files.
+    if at.is_symlink() and at.resolve() != to.resolve():
+        at.unlink()
+    if not at.is_symlink():
+        at.symlink_to(to)
+
+
+def run(args: list[str], jobs: int) -> int:
+    groups = [a for a in args if a in GROUPS]
+    names = [a for a in args if a not in GROUPS]
+    if names and len(groups) != 1:
+        print("name exactly one group before the mutants' names", file=sys.stderr)
+        return 2
     for name in groups or list(GROUPS):
         modules, tests = GROUPS[name]
         d = WORK / name
         d.mkdir(parents=True, exist_ok=True)
         for link in ("model", "experiments", "app", "tests", "static"):
-            if not (d / link).exists():
-                (d / link).symlink_to(ROOT / link)
+            _link(d / link, ROOT / link)
         # mutmut copies only the source paths into mutants/, where the tests run; the
         # servers they start also serve the pages' static files.
         (d / "mutants").mkdir(exist_ok=True)
-        if not (d / "mutants" / "static").exists():
-            (d / "mutants" / "static").symlink_to(ROOT / "static")
+        _link(d / "mutants" / "static", ROOT / "static")
+        # The tests run from mutmut's copy in mutants/tests, which it refreshes at each run
+        # but never prunes: a test file since deleted or renamed would still be collected
+        # (tests/model and tests/flow are selected as folders). Copy them afresh instead.
+        shutil.rmtree(d / "mutants" / "tests", ignore_errors=True)
         (d / "pyproject.toml").write_text(_config(modules, tests))
         t0 = time.monotonic()
         env = {**os.environ, "HYPOTHESIS_PROFILE": "mutation"}
+        nice = os.environ.get("MUTATION_NICE", "15")
         with open(WORK / f"{name}.log", "wb") as log:
-            r = subprocess.run(["nice", "-n", "15", str(Path(sys.executable).with_name("mutmut")), "run", "--max-children", str(jobs)],
+            r = subprocess.run(["nice", "-n", nice, str(Path(sys.executable).with_name("mutmut")), "run", "--max-children", str(jobs), *names],
                                cwd=d, env=env, stdout=log, stderr=subprocess.STDOUT)  # fmt: skip
         print(f"{name}: mutmut exited {r.returncode} after {time.monotonic() - t0:.0f} s (log: {WORK / name}.log)", flush=True)
         if r.returncode != 0:
