@@ -17,7 +17,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from model.behaviour import Gradient, behave, social_gradient
-from model.estimation import Grid, estimate, estimate_naive, likelihood
+from model.estimation import Estimator, Grid, estimate, estimate_naive, likelihood
 from model.geometry import Pose
 from model.params import PARTICIPANT_BEHAVIOUR, EstimatorConfig
 
@@ -143,3 +143,43 @@ def test_the_search_weighs_heading_against_position_errors() -> None:
                 moved = Pose(m.x + dx, m.y, m.yaw + dyaw)
                 disagree += estimate(GRID, observer, other, moved, B, (0.0, 0.0)) != estimate_naive(GRID, observer, other, moved, B, (0.0, 0.0))
     assert disagree == 0
+
+
+def test_the_plain_loop_also_keeps_the_previous_estimate_when_nothing_explains_the_move() -> None:
+    """The benchmark's baseline is the same search: when every candidate saturates it too keeps
+    the previous estimate (both coordinates, not one of them twice), not the least unsaturated error."""
+    observer, other = scene(2.0, 0.4, 0.0, 2.5)
+    jumped = Pose(other.x + 5.0, other.y - 3.0, other.yaw + 1.0)
+    for previous in [(0.3, -0.2), (-0.75, 0.5)]:
+        assert estimate_naive(GRID, observer, other, jumped, B, previous) == pytest.approx(previous, abs=1e-12)
+
+
+@pytest.mark.parametrize("method", ["one-step", "window"])
+def test_a_reset_estimator_starts_from_the_neutral_estimate(method: str) -> None:
+    """After reset (a new task) nothing of the last task's estimate is kept: the first move,
+    if nothing explains it, leaves the estimate at the neutral (0, 0)."""
+    est = Estimator(EstimatorConfig(method=method), B)
+    observer, other = scene(2.0, 0.4, 0.0, math.pi)
+    for _ in range(5):  # a few ticks of a clearly approaching other: the estimate leaves (0, 0)
+        moved = behave(other, observer, (0.8, 0.6), B)
+        est.update(observer, other, moved)
+    assert est.est != pytest.approx((0.0, 0.0), abs=0.2)
+    est.reset()
+    jumped = Pose(other.x + 5.0, other.y - 3.0, other.yaw + 1.0)
+    assert est.update(observer, other, jumped) == pytest.approx((0.0, 0.0), abs=1e-12)
+
+
+def test_the_estimate_does_not_depend_on_where_in_the_field_the_pair_stands() -> None:
+    """f sees only the relative environment, so moving the whole scene (observer and other)
+    elsewhere in the field changes no estimate, in either search, including for moves
+    that no candidate explains exactly (where the error scales decide the winner)."""
+    for r, bearing, yo, yt, c, a, dyaw in [(2.0, 0.4, 0.0, math.pi, 0.6, 0.3, 0.08), (1.3, -2.0, 1.0, -0.5, -0.4, 0.7, -0.12)]:
+        observer, other = scene(r, bearing, yo, yt)
+        m = behave(other, observer, (c, a), B)
+        moved = Pose(m.x + 0.02, m.y, m.yaw + dyaw)
+        here = estimate(GRID, observer, other, moved, B, (0.0, 0.0))
+        for dx, dy in [(4.0, -3.0), (-5.5, 2.5)]:
+            o2, b2, m2 = (Pose(p.x + dx, p.y + dy, p.yaw) for p in (observer, other, moved))
+            assert estimate(GRID, o2, b2, m2, B, (0.0, 0.0)) == here
+            assert estimate_naive(GRID, o2, b2, m2, B, (0.0, 0.0)) == here
+

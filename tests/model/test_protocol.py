@@ -62,6 +62,13 @@ def test_impossible_object_count_is_refused() -> None:
         trial_targets(1, FIELD, n_tasks=4, n_objects=3)
 
 
+def test_a_negative_number_of_walks_is_refused_with_a_message_saying_so() -> None:
+    with pytest.raises(ValueError) as refused:
+        walk_targets(1, -1, FIELD)
+    assert str(refused.value) == "the number of walks must be >= 0"
+    assert walk_targets(1, 0, FIELD) == []
+
+
 def test_the_robot_seed_scheme_is_frozen_because_logs_are_re_run_from_it() -> None:
     """An export records each trial's seed; `hai resimulate` rebuilds the robot's draws from it
     with this function. Any change to the scheme (the spawn key, the default restarts, the

@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 
 from model.agents import ModelRobot, RandomWalker, SimulatedParticipant, StillRobot
 from model.geometry import Pose, relative
-from model.params import DT, FieldConfig, ModelRobotConfig, ParticipantConfig, PopulationConfig, RandomWalkerConfig, State
-from model.protocol import OBJECT, trial_targets
+from model.params import DT, FieldConfig, ModelRobotConfig, ParticipantConfig, PopulationConfig, RandomWalkerConfig, Spread, State
+from model.protocol import OBJECT, robot_seed, trial_targets
 from model.simulation import draw_participant, make_robot, run_phase, simulate_pair
 from model.trial import PhaseRun
 
@@ -180,3 +180,73 @@ def test_the_random_walker_turns_the_shorter_way_toward_the_centre_at_90_deg_per
     after = rw.step(_far(rw), _far(rw), FIELD)
     # The centre is behind it: from heading +0.5 the shorter way is further left (+), from -0.5 right (-).
     assert after.yaw - off == pytest.approx(math.copysign(math.pi / 2 * DT, off), rel=1e-9)
+
+
+def test_the_random_walker_starts_each_task_facing_a_uniformly_random_direction() -> None:
+    """reset() draws the start heading uniformly on the whole circle, so that a walker never
+    tends to set off toward one side of the field (or toward the participant)."""
+    rw = RandomWalker(RandomWalkerConfig(), Pose(0.0, 0.0, 0.0), np.random.default_rng(11))
+    yaws = []
+    for _ in range(2000):
+        rw.reset(Pose(1.0, 2.0, 0.0))
+        assert (rw.pose.x, rw.pose.y) == (1.0, 2.0)
+        yaws.append(rw.pose.yaw)
+    share, _ = np.histogram(yaws, bins=8, range=(-math.pi, math.pi))
+    # 2000 draws: each eighth of the circle holds 12.5 % of them, give or take 3 % (4 SD).
+    assert np.all(np.abs(share / len(yaws) - 0.125) < 0.03), share
+
+
+def test_simulate_pair_confines_both_agents_to_the_field() -> None:
+    """Two walkers set off straight at opposite walls: with the field given, neither leaves it."""
+    cfg = RandomWalkerConfig(heading_sigma=0.0, wall_margin=0.0)  # no turning back: the walls must hold them
+    hx, hy = FIELD.width / 2 - FIELD.wall_margin, FIELD.height / 2 - FIELD.wall_margin
+    a = RandomWalker(cfg, Pose(0.0, 0.0, 0.0), np.random.default_rng(1))
+    b = RandomWalker(cfg, Pose(0.0, 0.0, 0.0), np.random.default_rng(2))
+    a.pose, b.pose = Pose(hx - 0.5, 1.0, 0.0), Pose(-hx + 0.5, -1.0, math.pi)
+    poses = simulate_pair(a, b, 100, FIELD)  # 100 ticks at 0.8 m/s: 4 m, well past each wall
+    assert np.all(np.abs(poses[:, :, 0]) <= hx + 1e-9) and np.all(np.abs(poses[:, :, 1]) <= hy + 1e-9)
+    assert poses[-1, 0, 0] == pytest.approx(hx) and poses[-1, 1, 0] == pytest.approx(-hx)  # they did reach the walls
+
+
+def test_a_drawn_participant_takes_each_trait_from_its_own_spread() -> None:
+    """Each trait is drawn from the population's spread for that trait: with no spread every
+    trait is its spread's mean, and the clearance sets the personal distance (and the minimum
+    distance, where it is the smaller)."""
+    base = ParticipantConfig()
+    means = dict(psi=-0.02, c0=0.15, a0=-0.45, goal_weight_pole=1.3, goal_weight_object=0.7, clearance=0.45,
+                 social_gain=2.2, deadband_deg=4.0, walk_angle_deg=55.0)  # fmt: skip
+    assert means["clearance"] < base.behaviour.min_distance
+    pop = PopulationConfig(**{k: Spread(mean=v) for k, v in means.items()})
+    p = draw_participant(pop, np.random.default_rng(0))
+    assert (p.psi, p.initial.c, p.initial.a) == (means["psi"], means["c0"], means["a0"])
+    got = {k: getattr(p, k) for k in ("goal_weight_pole", "goal_weight_object", "social_gain", "deadband_deg", "walk_angle_deg")}
+    assert got == {k: means[k] for k in got}
+    assert p.behaviour.personal_distance == means["clearance"] and p.behaviour.min_distance == means["clearance"]
+    assert p.behaviour.model_copy(update={"personal_distance": 0.0, "min_distance": 0.0}) == base.behaviour.model_copy(
+        update={"personal_distance": 0.0, "min_distance": 0.0}
+    )  # nothing else of the behaviour changes
+
+
+def test_drawn_traits_are_normal_with_the_spreads_mean_and_sd_clipped_to_its_bounds() -> None:
+    rng = np.random.default_rng(5)
+    free = PopulationConfig(psi=Spread(mean=-0.01, sd=0.003))
+    psi = np.array([draw_participant(free, rng).psi for _ in range(2000)])
+    # 2000 draws: the sample mean is within 4 standard errors, the SD within ~8 % at 99.9 %.
+    assert abs(psi.mean() + 0.01) < 4 * 0.003 / math.sqrt(psi.size)
+    assert psi.std() == pytest.approx(0.003, rel=0.08)
+    clipped = PopulationConfig(psi=Spread(mean=-0.01, sd=0.003, low=-0.012, high=-0.009))
+    psi = np.array([draw_participant(clipped, rng).psi for _ in range(500)])
+    assert psi.min() == -0.012 and psi.max() == -0.009
+
+
+def test_the_random_walkers_path_from_a_recorded_seed_is_frozen_because_logs_are_re_run_from_it() -> None:
+    """`hai resimulate` rebuilds a logged RW trial's robot from its recorded seed and compares
+    it with the logged path, so a change to how the walker draws its heading noise (its sign,
+    its scale, the order of the draws) silently breaks the check of every trial logged before
+    it. The pose was recorded once (2026-12-16, 400 ticks from home, touching the wall band)
+    and must never be edited to make a change pass."""
+    rw = RandomWalker(RandomWalkerConfig(), Pose(*FIELD.home, 0.0), np.random.default_rng(robot_seed(20261216, 1)))
+    far = Pose(-7.0, -5.0, 0.0)
+    for _ in range(400):
+        p = rw.step(far, far, FIELD)
+    assert tuple(p) == pytest.approx((-1.3147244049143738, 5.39960554759958, -0.8015370783150653), rel=1e-9, abs=1e-12)
