@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from model.behaviour import behave, kappa, social_gradient, social_step
 from model.geometry import Pose, relative
-from model.params import Behaviour
+from model.params import Behaviour, State
 
 B = Behaviour()
 angles = st.floats(-math.pi, math.pi, allow_nan=False)
@@ -140,3 +140,18 @@ def test_control_and_acceptance_are_no_longer_interchangeable(r0: float, bearing
     other = Pose(0.0, 0.0, bearing)  # facing me
     assert approach_speed(me, other, (level, 0.0)) > 0.0
     assert approach_speed(me, other, (0.0, level)) == 0.0
+
+
+def test_involvement_is_full_within_the_personal_distance_and_decays_with_the_range_beyond() -> None:
+    """kappa(r) = exp(-max(r - r0, 0) / lambda) (docs/MODEL.md): 1 up to r0, then e-fold per lambda."""
+    for r in (0.0, 0.4, B.personal_distance):
+        assert kappa(r, B) == 1.0
+    for extra in (0.1, 0.5, B.range, 3.0):
+        assert kappa(B.personal_distance + extra, B) == math.exp(-extra / B.range)
+
+
+def test_a_state_given_as_a_state_model_acts_as_the_same_pair() -> None:
+    me, other = Pose(0.0, 0.0, 0.3), Pose(2.0, 1.0, -2.5)
+    g = social_gradient(me, other, B)
+    assert social_step(g, State(c=0.6, a=-0.3), B) == social_step(g, (0.6, -0.3), B)
+    assert behave(me, other, State(c=0.6, a=-0.3), B) == behave(me, other, (0.6, -0.3), B)

@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from model.behaviour import Gradient, behave, social_gradient
 from model.estimation import Estimator, Grid, estimate, estimate_naive, likelihood
 from model.geometry import Pose
-from model.params import PARTICIPANT_BEHAVIOUR, EstimatorConfig
+from model.params import PARTICIPANT_BEHAVIOUR, Behaviour, EstimatorConfig
 
 B = PARTICIPANT_BEHAVIOUR.model_copy(update={"min_distance": 0.0})
 GRID = Grid(EstimatorConfig())
@@ -183,3 +183,18 @@ def test_the_estimate_does_not_depend_on_where_in_the_field_the_pair_stands() ->
             assert estimate(GRID, o2, b2, m2, B, (0.0, 0.0)) == here
             assert estimate_naive(GRID, o2, b2, m2, B, (0.0, 0.0)) == here
 
+
+
+def test_the_plain_loop_matches_the_search_when_the_minimum_distance_is_the_personal_distance() -> None:
+    """f itself never stops at the minimum distance (the estimator's candidates are unconfined
+    moves). With the minimum distance as large as it may be, the personal distance, an
+    approach from just outside it does pass below it, and the baseline must not stop there."""
+    b = Behaviour(personal_distance=0.6, min_distance=0.6)
+    observer = Pose(0.0, 0.0, 0.0)
+    closer = 0
+    for r, bearing, yaw, c, a in [(0.62, 0.3, math.pi + 0.3, 0.9, 0.2), (0.63, 0.0, math.pi, 0.6, -0.4), (0.65, -0.5, math.pi - 0.2, 0.8, 0.5)]:
+        other = Pose(r * math.cos(bearing), r * math.sin(bearing), yaw)
+        moved = behave(other, observer, (c, a), b.model_copy(update={"min_distance": 0.0}))
+        closer += math.hypot(moved.x, moved.y) < b.min_distance
+        assert estimate_naive(GRID, observer, other, moved, b, (0.0, 0.0)) == estimate(GRID, observer, other, moved, b, (0.0, 0.0))
+    assert closer >= 2  # the case the minimum distance would change

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from model.update import consider
+from model.update import consider, consider_bounded, per_tick
 
 unit = st.floats(-1.0, 1.0)
 
@@ -54,3 +54,45 @@ def test_states_stay_in_the_unit_square(c: float, a: float, c_hat: float, a_hat:
 def test_control_follows_the_others_acceptance_and_acceptance_its_control() -> None:
     c, a = consider((0.0, 0.0), (1.0, -1.0), 0.5)
     assert c == pytest.approx(-0.5) and a == pytest.approx(0.5)
+
+
+def test_a_state_pushed_past_either_bound_is_clipped_to_that_bound() -> None:
+    # Rejection (psi < 0) pushes each component away from the other's: from the corners, out of range.
+    assert consider((-1.0, 1.0), (-1.0, 1.0), -0.5) == (-1.0, 1.0)
+    assert consider((1.0, -1.0), (1.0, -1.0), -0.5) == (1.0, -1.0)
+    assert consider((-0.9, 0.9), (-1.0, 1.0), -0.5) == (-1.0, 1.0)
+
+
+@pytest.mark.parametrize("psi", [0.001, 0.01, -0.01, 0.3])
+def test_per_tick_is_psi_at_one_application_per_tick_and_compounds_otherwise(psi: float) -> None:
+    """g applied rate_hz times a second: at 20 Hz (one application per 50 ms tick) the
+    per-tick psi is psi itself, exactly; at 40 Hz one tick closes what two applications of
+    g close; at 10 Hz two ticks close what one application closes."""
+    assert per_tick(psi, 20.0) == psi
+    state, other = (0.4, -0.2), (-0.6, 0.7)
+    twice = consider(consider(state, other, psi), other, psi)
+    assert consider(state, other, per_tick(psi, 40.0)) == pytest.approx(twice, abs=1e-12)
+    half = per_tick(psi, 10.0)
+    assert consider(consider(state, other, half), other, half) == pytest.approx(consider(state, other, psi), abs=1e-12)
+
+
+def test_the_participants_g_moves_control_toward_the_others_acceptance_and_acceptance_toward_its_control() -> None:
+    """consider_bounded: the gap term of consider plus a pull back to the baseline, in atanh space."""
+    base = (0.0, 0.0)
+    c, a = consider_bounded((0.0, 0.0), (1.0, -1.0), 0.5, base, pull=0.0)
+    assert c == pytest.approx(math.tanh(-0.5)) and a == pytest.approx(math.tanh(0.5))
+    # No gap and at its baseline: nothing moves it.
+    assert consider_bounded((0.3, -0.4), (-0.4, 0.3), 0.05, (0.3, -0.4), pull=0.1) == pytest.approx((0.3, -0.4), abs=1e-12)
+    # No gap away from the baseline: only the pull, a fixed share of the way back in atanh space.
+    c, _ = consider_bounded((0.5, 0.0), (0.0, 0.5), 0.05, base, pull=0.1)
+    assert math.atanh(c) == pytest.approx(0.9 * math.atanh(0.5), rel=1e-9)
+
+
+@pytest.mark.parametrize("edge", [1.0, -1.0])
+def test_the_participants_g_handles_a_state_that_has_reached_a_bound(edge: float) -> None:
+    """Far out in atanh space tanh rounds to exactly +-1 (a strongly rejecting participant with
+    a weak pull gets there); the next update must still be finite and move it back inside."""
+    assert math.tanh(40.0 * edge) == edge
+    c, a = consider_bounded((edge, edge), (0.0, 0.0), -0.01, (0.0, 0.0), pull=0.1)
+    assert math.isfinite(c) and math.isfinite(a)
+    assert abs(c) < 1.0 and abs(a) < 1.0 and c * edge > 0.9 and a * edge > 0.9
