@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
@@ -155,3 +156,12 @@ def test_a_state_given_as_a_state_model_acts_as_the_same_pair() -> None:
     g = social_gradient(me, other, B)
     assert social_step(g, State(c=0.6, a=-0.3), B) == social_step(g, (0.6, -0.3), B)
     assert behave(me, other, State(c=0.6, a=-0.3), B) == behave(me, other, (0.6, -0.3), B)
+
+
+def test_an_agent_on_top_of_the_other_makes_no_social_movement() -> None:
+    """At the other's very position there is no direction to it: f neither steps nor turns
+    (and yields no NaN), whatever the state."""
+    for s in [(0.8, 0.8), (-0.9, 0.5), (1.0, -1.0)]:
+        me = Pose(1.5, -0.5, 0.7)
+        after = behave(me, Pose(1.5, -0.5, -2.0), s, B)
+        assert (after.x, after.y) == (me.x, me.y) and after.yaw == pytest.approx(me.yaw, abs=1e-12)
