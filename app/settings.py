@@ -114,6 +114,8 @@ class Settings(BaseSettings):
     )
     camera_on_keys: bool = Field(True, description="push the camera when a key change arrives (False: on the frame timer only)")
     camera_min_interval: float = Field(0.008, ge=0.0, le=0.1, description="s between key-driven camera pushes (a key storm cannot flood)")
+    # 2 ms walk 2.4 mm or turn 0.18 deg (about 1 px of a 480 px view): the first motion shown.
+    camera_first_motion: float = Field(0.002, ge=0.0, le=0.1, description="s after a key-down, whose own frame shows no motion yet, to the frame that shows it (0: camera_min_interval)")
 
     @field_validator("database_url")
     @classmethod

@@ -301,6 +301,10 @@ def run_load(participants: int, minutes: float, *, json_out: bool, warmup: float
         "views": views,
         "view_messages": sum(w.view_messages for w in walkers),
         "view_mib": round(sum(w.view_bytes for w in walkers) / 2**20, 2),
+        # With views: each key-down received -> its first moved frame written to the page's socket.
+        "server_key_to_camera_samples": st.get("server_key_to_camera_samples"),
+        **{f"server_key_to_camera_ms_p{q}": rounded(st.get(f"server_key_to_camera_ms_p{q}")) for q in (50, 95, 99)},
+        **{f"server_frame_to_wire_ms_p{q}": rounded(st.get(f"server_frame_to_wire_ms_p{q}")) for q in (50, 95)},
         "error_replies": sum(w.errors_received for w in walkers),
         "malformed_messages": idle.get("malformed_messages"),
         "server_priority": f"nice {SERVER_NICE}" if srv.niced else "normal",
@@ -336,6 +340,9 @@ def _print_table(r: dict[str, Any], series: list[tuple[float, float]], out: Any)
                      f"{r['questionnaires']} questionnaires, {r['participants_finished']} participants finished", "", ""),
         ("messages", f"{r['messages_sent']} sent, {r['error_replies']} error replies, {r['malformed_messages']} malformed", "", ""),
         ("3D views", f"{r['view_messages']} viser messages read, {r['view_mib']} MiB" if r["views"] else "not opened (--views opens them)", "", ""),
+        *([("key-down -> camera written p50 / p95 / p99", f"{r['server_key_to_camera_ms_p50']} / {r['server_key_to_camera_ms_p95']} / "
+            f"{r['server_key_to_camera_ms_p99']} ms ({r['server_key_to_camera_samples']} key-downs)", "p95 <= 5 ms",
+            ok((r["server_key_to_camera_ms_p95"] or 99) <= 5.0))] if r["views"] else []),
     ]
     print(f"hai bench load: {r['participants']} participants, {r['minutes']:g} min measured, {r['cpus']} CPUs, "
           f"load {r['load_avg_1m']:.2f}, server {r['server_priority']}", file=out)

@@ -138,7 +138,23 @@ def _q(xs: list[float], p_: float) -> float | None:
     return round(xs[min(len(xs) - 1, int(math.ceil(p_ * len(xs)) - 1))], 1) if xs else None
 
 
-def _browser_latency(srv: BenchServer, repeats: int = 48) -> dict[str, Any]:
+def _difference(on: list[float], off: list[float], q: float) -> list[float] | None:
+    """On keys minus timer only at quantile `q`, with a 95 % bootstrap interval: a few
+    dozen presses against a 50 ms frame time is noisy, and the claim is "lower"."""
+    if len(on) < 8 or len(off) < 8:
+        return None
+    import numpy as np
+    from scipy.stats import bootstrap
+
+    def stat(a: Any, b: Any, axis: int = -1) -> Any:
+        return np.quantile(a, q, axis=axis) - np.quantile(b, q, axis=axis)
+
+    ci = bootstrap((np.asarray(on), np.asarray(off)), stat, vectorized=True, n_resamples=4000, method="percentile", random_state=0)
+    return [round(float(stat(np.asarray(on), np.asarray(off))), 1), round(float(ci.confidence_interval.low), 1),
+            round(float(ci.confidence_interval.high), 1)]  # fmt: skip
+
+
+def _browser_latency(srv: BenchServer, repeats: int = 120) -> dict[str, Any]:
     """Key-down (page event time) to the first frame with changed pixels, camera on keys vs timer only."""
     if not Path(CHROMIUM).exists():
         return {"error": f"{CHROMIUM} not found"}
@@ -189,12 +205,14 @@ def _browser_latency(srv: BenchServer, repeats: int = 48) -> dict[str, Any]:
         "samples": len(lat[True]), "key_to_camera_ms_p50": _q(lat[True], 0.50), "key_to_camera_ms_p95": _q(lat[True], 0.95),
         "timer_only_samples": len(lat[False]), "key_to_camera_timer_only_ms_p50": _q(lat[False], 0.50),
         "key_to_camera_timer_only_ms_p95": _q(lat[False], 0.95), "browser_fps": round(fps, 1),
+        "on_keys_minus_timer_only_ms_p50": _difference(lat[True], lat[False], 0.50),
+        "on_keys_minus_timer_only_ms_p95": _difference(lat[True], lat[False], 0.95),
         "server_samples": st.get("server_key_to_camera_samples"), "server_n": BROWSER_N,
         "viewport": f"{VIEWPORT['width']}x{VIEWPORT['height']}", **server,
     }  # fmt: skip
 
 
-def run_bench(counts: list[int], *, duration: float, json_out: bool, browser: bool) -> dict[str, Any]:
+def run_bench(counts: list[int], *, duration: float, json_out: bool, browser: bool, presses: int = 120) -> dict[str, Any]:
     srv = BenchServer()
     try:
         # The simulated participants stand for browsers on other computers: on this one
@@ -208,7 +226,7 @@ def run_bench(counts: list[int], *, duration: float, json_out: bool, browser: bo
                 os.setpriority(os.PRIO_PROCESS, 0, own)
             except OSError:  # not permitted to raise it back: the browser runs a little slower
                 pass
-        br = _browser_latency(srv) if browser else {"skipped": True}
+        br = _browser_latency(srv, presses) if browser else {"skipped": True}
     finally:
         srv.close()
     result: dict[str, Any] = {
@@ -223,6 +241,8 @@ def run_bench(counts: list[int], *, duration: float, json_out: bool, browser: bo
         "key_to_camera_timer_only_ms_p50": br.get("key_to_camera_timer_only_ms_p50"),
         "key_to_camera_timer_only_ms_p95": br.get("key_to_camera_timer_only_ms_p95"),
         "browser_fps": br.get("browser_fps"),
+        "on_keys_minus_timer_only_ms_p50": br.get("on_keys_minus_timer_only_ms_p50"),  # [difference, 95 % CI low, high]
+        "on_keys_minus_timer_only_ms_p95": br.get("on_keys_minus_timer_only_ms_p95"),
         "server_key_to_camera_n": br.get("server_n"),
         **{k: br.get(k) for k in (f"server_key_to_camera{s}_ms_p{q}" for s in ("", "_timer_only") for q in (50, 95, 99))},
         "server_frame_to_wire_ms_p50": br.get("server_frame_to_wire_ms_p50"),
@@ -237,6 +257,10 @@ def run_bench(counts: list[int], *, duration: float, json_out: bool, browser: bo
     if json_out:
         print(json.dumps(result, sort_keys=True))
     return result
+
+
+def _ci(d: list[float] | None) -> str:
+    return "n/a" if d is None else f"{d[0]:+g} ms (95 % CI {d[1]:+g} to {d[2]:+g})"
 
 
 def _print_table(rows: list[dict[str, Any]], br: dict[str, Any], niced: bool, quiet: bool) -> None:
@@ -261,7 +285,8 @@ def _print_table(rows: list[dict[str, Any]], br: dict[str, Any], niced: bool, qu
             f"{br.get('server_n')} participants on the server): key-down to changed pixels, camera on keys "
             f"p50 {br['key_to_camera_ms_p50']} ms, p95 {br['key_to_camera_ms_p95']} ms ({br['samples']} presses); "
             f"timer only p50 {br['key_to_camera_timer_only_ms_p50']} ms, p95 {br['key_to_camera_timer_only_ms_p95']} ms "
-            f"({br['timer_only_samples']} presses)",
+            f"({br['timer_only_samples']} presses); on keys minus timer only: p50 {_ci(br.get('on_keys_minus_timer_only_ms_p50'))}, "
+            f"p95 {_ci(br.get('on_keys_minus_timer_only_ms_p95'))}",
             file=out,
         )
         print(

@@ -33,6 +33,7 @@ def bench_server(
     duration: float = typer.Option(8.0, help="seconds measured per N"),
     ns: str = typer.Option("1,10,50", "--n", help="numbers of simulated participants"),
     browser: bool = typer.Option(True, help="also measure key-down to changed camera in Chromium"),
+    presses: int = typer.Option(120, min=8, help="key presses in the browser, alternating in pairs between on keys and timer only"),
 ) -> None:
     """Tick lateness with N simulated participants, and key-to-camera latency in a real browser."""
     from app.bench.server import run_bench
@@ -41,7 +42,7 @@ def bench_server(
         counts = [int(x) for x in ns.split(",") if x.strip()]
     except ValueError:
         fail(f"--n must be numbers separated by commas, got {ns!r}")
-    run_bench(counts, duration=duration, json_out=json_out, browser=browser)
+    run_bench(counts, duration=duration, json_out=json_out, browser=browser, presses=presses)
 
 
 @bench.command("load")

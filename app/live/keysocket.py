@@ -43,8 +43,9 @@ log = logging.getLogger(__name__)
 MAX_CLIENT_DELAY = 0.2
 ERROR_REPLY_INTERVAL = 0.2
 YIELD_EVERY = 16
-# Frames after a key change's own (camera_min_interval apart): a key-down's first frame
-# shows almost no motion yet; these carry the first visible motion before the frame timer.
+# Frames after a key change's own (camera_min_interval apart; the first after
+# camera_first_motion when a key-down's own frame showed no motion yet): they carry the
+# first visible motion before the frame timer.
 CAMERA_FOLLOW_UPS = 2
 
 
@@ -161,7 +162,8 @@ def _handle(runtime: "Runtime", s: LiveSession, m: Any, recv: float) -> None:
             if pressed:
                 s.key_arrived(recv, runtime.camera_on_keys)
             if runtime.camera_on_keys:  # show the change now, not at the next frame slot
-                s.push_camera(recv, runtime.settings.camera_min_interval, CAMERA_FOLLOW_UPS)
+                first = runtime.settings.camera_first_motion if pressed else 0.0
+                s.push_camera(recv, runtime.settings.camera_min_interval, CAMERA_FOLLOW_UPS, first)
     elif isinstance(m, FaceMessage):
         flow.set_face(m.yaw)
     elif isinstance(m, FocusMessage):

@@ -232,9 +232,10 @@ class LiveSession:
 
     # --- what the page and the view show -----------------------------------------------
 
-    def render(self, t: float | None = None) -> None:
+    def render(self, t: float | None = None) -> bool:
+        """Show the scene at `t` (now if None); True if the camera moved."""
         if self.scene is None:
-            return
+            return False
         try:
             moved = self.scene.frame(self.flow.scene(t))
             self.frames += 1
@@ -242,8 +243,10 @@ class LiveSession:
             # sends viser nothing, so the next message written would not be this key's.
             if moved and self.key_pending is not None and self.key_frame_at is None:
                 self.key_frame_at = time.monotonic()
+            return moved
         except Exception:  # noqa: BLE001 - a dying viser client must not stop the ticks
             log.debug("participant %s: frame failed", self.pid, exc_info=True)
+            return False
 
     def key_arrived(self, recv: float, on_keys: bool) -> None:
         """A key went down at `recv`: measured until the first frame that moves the camera is
@@ -251,18 +254,26 @@ class LiveSession:
         if self.key_pending is None:
             self.key_pending, self.key_frame_at, self.key_on_keys = recv, None, on_keys
 
-    def push_camera(self, t: float, min_interval: float, follow_ups: int) -> None:
+    def push_camera(self, t: float, min_interval: float, follow_ups: int, first_motion: float = 0.0) -> None:
         """The camera at once for a key change (avatar integrated to `t`), then `follow_ups`
         frames `min_interval` apart, so the first visible motion does not wait for the frame
-        timer. Never more often than `min_interval`: a key storm cannot flood the view."""
+        timer. Frames that move the camera are never closer than `min_interval`: a key storm
+        cannot flood the view.
+
+        A key that went down just now has moved the avatar by nothing yet, so its own frame
+        sends no camera; its first follow-up then comes after `first_motion` (if shorter)."""
         if self.scene is None:
             return
+        moved = None
         if time.monotonic() - self._last_key_push >= min_interval:
-            self.render(t)
-            self._last_key_push = time.monotonic()  # after the frame: the interval is between frames sent
+            moved = self.render(t)
+            if moved:  # after the frame: the interval is between camera moves sent
+                self._last_key_push = time.monotonic()
         if self._follow_up is not None:
             self._follow_up.cancel()
         wait = max(min_interval - (time.monotonic() - self._last_key_push), 0.0)
+        if moved is False:  # nothing shown yet (and nothing moved for min_interval)
+            wait = first_motion if first_motion > 0.0 else min_interval
         self._follow_up = self.loop.call_later(wait, self._follow, min_interval, follow_ups)
 
     def _follow(self, min_interval: float, left: int) -> None:

@@ -10,6 +10,8 @@ from __future__ import annotations
 import asyncio
 import time
 
+import pytest
+
 from app.live.session import LiveSession, Trails
 from app.flow import SessionStatus
 from flows import Clock, fresh, start
@@ -54,7 +56,29 @@ def test_a_key_change_pushes_the_camera_at_once_then_two_follow_ups() -> None:
     assert yaws[0] < yaws[1] < yaws[2]  # each follow-up shows the turn integrated further
 
 
-def test_a_key_storm_cannot_flood_the_view() -> None:
+def test_a_key_down_whose_own_frame_shows_no_motion_gets_its_first_motion_sooner() -> None:
+    """Integrated to its own arrival, a key that just went down has turned the avatar by
+    nothing: that frame moves no camera (viser sends nothing), so the first frame that shows
+    the turn comes `first_motion` later, not a whole `min_interval`."""
+
+    async def run() -> list[tuple[float, float]]:
+        s, rec = _session(asyncio.get_running_loop())
+        s.render(time.monotonic())  # the view as it stands
+        t_key = time.monotonic()
+        s.flow.key_change("A", t_key)
+        s.push_camera(t_key, 0.05, 2, first_motion=0.002)
+        await asyncio.sleep(0.03)  # well inside min_interval
+        return [f for f in rec.frames if f[0] >= t_key]
+
+    frames = asyncio.run(run())
+    assert len(frames) == 2, frames  # the key's own frame, and the first motion; not yet the third
+    (t0, yaw0), (t1, yaw1) = frames
+    assert yaw1 > yaw0  # it shows the turn
+    assert 0.0015 <= t1 - t0 < 0.025, t1 - t0  # after first_motion, long before min_interval (50 ms)
+
+
+@pytest.mark.parametrize("first_motion", [0.0, 0.002])
+def test_a_key_storm_cannot_flood_the_view(first_motion: float) -> None:
     async def run() -> list[tuple[float, float]]:
         s, rec = _session(asyncio.get_running_loop())
         t_end = time.monotonic() + 0.2
@@ -63,7 +87,7 @@ def test_a_key_storm_cannot_flood_the_view() -> None:
         while time.monotonic() < t_end:  # ~thousands of key changes in 0.2 s
             now = time.monotonic()
             s.flow.key_change(keys[i % 4], now)
-            s.push_camera(now, 0.01, 2)
+            s.push_camera(now, 0.01, 2, first_motion)
             i += 1
             if i % 50 == 0:
                 await asyncio.sleep(0)
@@ -71,10 +95,13 @@ def test_a_key_storm_cannot_flood_the_view() -> None:
         return rec.frames
 
     frames = asyncio.run(run())
-    # At most one frame per min interval over the 0.25 s (the storm and its follow-ups);
-    # the frames' own time stamps are left alone: on a loaded machine the process can be
-    # descheduled between a decision and its frame.
-    assert 3 <= len(frames) <= 0.25 / 0.01 + 1, len(frames)
+    # Frames that move the camera (the ones viser sends): at most one per min interval over
+    # the 0.25 s (the storm and its follow-ups). The frames' own time stamps are left alone:
+    # on a loaded machine the process can be descheduled between a decision and its frame.
+    moving = [b for a, b in zip(frames, frames[1:]) if b[1] != a[1]]
+    assert 3 <= len(moving) <= 0.25 / 0.01 + 1, len(moving)
+    # A frame that moves nothing sends nothing, but costs a render: bounded too.
+    assert len(frames) <= 2 * (0.25 / 0.01 + 1), len(frames)
 
 
 def test_key_to_camera_is_measured_to_the_first_frame_that_moves_the_camera() -> None:
