@@ -25,6 +25,7 @@ import json
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -73,6 +74,13 @@ def _link(at: Path, to: Path) -> None:
         at.symlink_to(to)
 
 
+def _interruptible() -> None:
+    # Started in the background by a shell, a command inherits SIGINT ignored and Python
+    # keeps it so: mutmut could then only be killed, losing the mutants in flight. With
+    # SIGINT restored, `kill -INT` stops it as Ctrl-C does (it saves what has finished).
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def run(args: list[str], jobs: int) -> int:
     groups = [a for a in args if a in GROUPS]
     names = [a for a in args if a not in GROUPS]
@@ -99,7 +107,7 @@ def run(args: list[str], jobs: int) -> int:
         nice = os.environ.get("MUTATION_NICE", "15")
         with open(WORK / f"{name}.log", "wb") as log:
             r = subprocess.run(["nice", "-n", nice, str(Path(sys.executable).with_name("mutmut")), "run", "--max-children", str(jobs), *names],
-                               cwd=d, env=env, stdout=log, stderr=subprocess.STDOUT)  # fmt: skip
+                               cwd=d, env=env, stdout=log, stderr=subprocess.STDOUT, preexec_fn=_interruptible)  # fmt: skip
         print(f"{name}: mutmut exited {r.returncode} after {time.monotonic() - t0:.0f} s (log: {WORK / name}.log)", flush=True)
         if r.returncode != 0:
             print((WORK / f"{name}.log").read_text(errors="replace")[-3000:])
