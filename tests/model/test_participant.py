@@ -5,10 +5,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from model.agents import ModelRobot, SimulatedParticipant
+from model.behaviour import social_gradient
 from model.geometry import Pose
 from model.params import FieldConfig, ModelRobotConfig, ParticipantConfig, State
 from model.protocol import trial_targets
@@ -70,3 +72,81 @@ def test_a_participant_that_does_not_adapt_keeps_its_state() -> None:
     robot = ModelRobot(ModelRobotConfig(psi=0.001), Pose(0.0, 0.0, math.pi))
     res = run_phase(PhaseRun(["pole:4", "pole:1"], FIELD, robot, person.pose), person)
     assert set(res.participant_states) == {(-0.8, -0.8)}
+
+
+def _still_person(**cfg: object) -> SimulatedParticipant:
+    return SimulatedParticipant(ParticipantConfig(**cfg), Pose(0.0, 0.0, 0.0), np.random.default_rng(0))
+
+
+def test_its_wish_is_the_goal_weighted_for_the_task_plus_fs_control_term_toward_the_robot() -> None:
+    """want(): w unit(target - p) + K c grad I(r, theta_robot->me) (docs/MODEL.md), w the goal
+    weight of the task's kind and c its running state for a pole, its approach state for the object."""
+    person = _still_person(goal_weight_pole=1.3, goal_weight_object=0.7, social_gain=2.0, initial=State(c=-0.6, a=0.2))
+    target = (3.0, 4.0)  # 5 m away along (0.6, 0.8)
+    for object_task, w in ((False, 1.3), (True, 0.7)):
+        vx, vy, got_w = person.want(target, object_task, None)
+        assert got_w == w and (vx, vy) == pytest.approx((0.6 * w, 0.8 * w), rel=1e-12)
+    assert person.social_state(True) == (person.cfg.approach_state.c, person.cfg.approach_state.a)
+    assert person.social_state(False) == (-0.6, 0.2)
+    robot = Pose(1.2, -0.9, 2.0)
+    g = social_gradient(person.pose, robot, person.cfg.behaviour)
+    assert min(abs(g.g1r), abs(g.g1t), abs(g.ux), abs(g.uy)) > 1e-3  # every term counts here
+    for object_task, w in ((False, 1.3), (True, 0.7)):
+        c = person.social_state(object_task)[0]
+        gr, gt = 2.0 * c * g.g1r, 2.0 * c * g.g1t
+        vx, vy, _ = person.want(target, object_task, robot)
+        assert (vx, vy) == pytest.approx((0.6 * w + gr * g.ux - gt * g.uy, 0.8 * w + gr * g.uy + gt * g.ux), rel=1e-12)
+    # At its target the goal term is 0 (no direction, no NaN).
+    assert person.want((0.0, 0.0), False, None) == (0.0, 0.0, 1.3)
+
+
+def test_its_perception_error_is_independent_per_axis_with_the_configured_sd_and_correlation_time() -> None:
+    """An Ornstein-Uhlenbeck error on the robot's x, y and yaw: each with its own sd, independent
+    of the others, its lag-one autocorrelation exp(-DT / tau)."""
+    person = SimulatedParticipant(ParticipantConfig(perceive_pos_sd=0.1, perceive_yaw_sd_deg=10.0, perceive_tau=0.5),
+                                  Pose(0.0, 0.0, 0.0), np.random.default_rng(4))  # fmt: skip
+    robot = Pose(2.0, 1.0, 0.5)
+    errs = np.array([[s.x - robot.x, s.y - robot.y, s.yaw - robot.yaw] for s in (person.perceive(robot) for _ in range(40_000))])[200:]
+    # 40,000 ticks of a process with correlation time 10 ticks: about 2,000 independent draws.
+    assert errs.std(axis=0) == pytest.approx([0.1, 0.1, math.radians(10.0)], rel=0.08)
+    corr = np.corrcoef(errs.T)
+    assert np.all(np.abs(corr[np.triu_indices(3, 1)]) < 0.1)
+    lag1 = [np.corrcoef(errs[:-1, i], errs[1:, i])[0, 1] for i in range(3)]
+    assert lag1 == pytest.approx([math.exp(-0.05 / 0.5)] * 3, abs=0.02)
+
+
+def test_it_sees_the_robots_velocity_smoothed_over_tau_from_zero_at_each_task() -> None:
+    """The robot's velocity as it sees it (used to predict the passing distance): an exponential
+    average with time constant tau of the seen per-tick velocity, restarted from 0 at a new task."""
+    person = _still_person(perceive_pos_sd=0.0, perceive_yaw_sd_deg=0.0, perceive_tau=0.5, psi=0.0)
+    k = math.exp(-0.05 / 0.5)
+    v = (0.6, -0.4)
+    for task in range(2):
+        person.new_task()
+        robot = Pose(4.0, 2.0, 0.0)
+        for n in range(1, 60):
+            moved = Pose(robot.x + v[0] * 0.05, robot.y + v[1] * 0.05, 0.0)
+            person.step((-6.0, 0.0), False, robot, moved, FIELD)
+            robot = moved
+            share = 1.0 - k ** (n - 1)  # the first tick of a task sees no move yet
+            assert person._robot_v == pytest.approx((v[0] * share, v[1] * share), rel=1e-9, abs=1e-12)
+
+
+def test_it_adapts_its_state_by_g_in_pole_tasks_only() -> None:
+    """With psi != 0 its running state moves (g, with its pull to the baseline) while it walks to a
+    pole near the robot; toward the object it acts on its approach state and g does not run."""
+    for object_task in (False, True):
+        person = SimulatedParticipant(ParticipantConfig(psi=-0.05, perceive_pos_sd=0.0), Pose(-3.0, 0.0, 0.0), np.random.default_rng(2))
+        robot = Pose(-1.0, 0.3, math.pi)
+        for _ in range(40):
+            moved = Pose(robot.x - 0.02, robot.y, math.pi)
+            person.step((3.0, 0.0), object_task, robot, moved, FIELD)
+            robot = moved
+        changed = person.state != person.baseline
+        assert changed is (not object_task)
+
+
+def test_it_walks_a_pole_task_with_no_robot_in_the_field() -> None:
+    person = SimulatedParticipant(ParticipantConfig(), Pose(*FIELD.start), np.random.default_rng(6))
+    res = run_phase(PhaseRun(["pole:4", "pole:1"], FIELD, None, person.pose), person)
+    assert [r.task for r in res.records if "reached" in r.events] == [1, 2]
