@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from model.agents import ModelRobot, SimulatedParticipant
 from model.behaviour import social_gradient
 from model.geometry import Pose
-from model.params import FieldConfig, ModelRobotConfig, ParticipantConfig, State
+from model.params import PARTICIPANT_BEHAVIOUR, FieldConfig, ModelRobotConfig, ParticipantConfig, State
 from model.protocol import trial_targets
 from model.simulation import run_phase
 from model.trial import PhaseRun
@@ -150,3 +150,61 @@ def test_it_walks_a_pole_task_with_no_robot_in_the_field() -> None:
     person = SimulatedParticipant(ParticipantConfig(), Pose(*FIELD.start), np.random.default_rng(6))
     res = run_phase(PhaseRun(["pole:4", "pole:1"], FIELD, None, person.pose), person)
     assert [r.task for r in res.records if "reached" in r.events] == [1, 2]
+
+
+def test_the_robot_stops_the_avatar_at_the_larger_of_the_fields_stop_distance_and_its_own_minimum() -> None:
+    """Walking to a target just behind a still robot: the server's avatar is stopped at the field's
+    stop_robot (0.5 m) from it, and the participant's own step at its minimum distance, which
+    holds even when it misjudges where the robot is (a large perception error)."""
+    robot = Pose(0.0, 0.02, math.pi)
+    for min_distance, pos_sd, seeds in ((0.0, 0.0, [0]), (0.6, 1.0, [0, 1, 2, 3])):
+        b = PARTICIPANT_BEHAVIOUR.model_copy(update={"personal_distance": max(min_distance, 0.05), "min_distance": min_distance})
+        cfg = ParticipantConfig(psi=0.0, social_gain=0.0, perceive_pos_sd=pos_sd, perceive_yaw_sd_deg=0.0, behaviour=b)
+        limit = max(FIELD.stop_robot, min_distance)
+        for seed in seeds:
+            person = SimulatedParticipant(cfg, Pose(-2.0, 0.0, 0.0), np.random.default_rng(seed))
+            d = [math.hypot(p.x - robot.x, p.y - robot.y) for p in (person.step((3.0, 0.0), False, robot, robot, FIELD) for _ in range(150))]
+            assert min(d) >= limit - 1e-9
+            assert min(d) < limit + 1e-6  # it did press against that limit
+            assert person.pose.x > 2.0  # and got round the robot
+
+
+def _passing_distance(rel: tuple[float, float], robot_v: tuple[float, float], speed: float, heading: float) -> float:
+    """Closest approach over the next 20 s of the robot seen from me walking along `heading`, by brute force."""
+    t = np.linspace(0.0, 20.0, 200_001)
+    return float(np.min(np.hypot(rel[0] + (robot_v[0] - speed * math.cos(heading)) * t, rel[1] + (robot_v[1] - speed * math.sin(heading)) * t)))
+
+
+@pytest.mark.parametrize(
+    ("rel", "robot_v", "wish"),
+    [((2.0, 0.1), (0.0, 0.0), (1.0, 0.0)), ((1.5, 1.2), (0.0, -0.8), (0.8, 0.6)), ((2.5, -0.4), (0.5, 0.0), (1.0, 0.1)), ((-1.0, 2.0), (0.3, -0.6), (-0.3, 1.1))],
+)  # fmt: skip
+def test_within_the_onset_distance_it_takes_the_nearest_heading_that_passes_the_robot_at_its_clearance(rel, robot_v, wish) -> None:
+    """_keep_clear: if walking where it wishes would bring the robot (at its seen velocity) nearer
+    than its clearance, it takes the heading nearest the wish (in 2.5 deg steps) that does not;
+    the wish's strength is kept."""
+    person = _still_person()
+    person._robot_v = robot_v
+    clearance, speed = person.cfg.behaviour.personal_distance, FIELD.walk_speed
+    robot = Pose(rel[0], rel[1], 0.0)
+    vx, vy = person._keep_clear(wish[0], wish[1], robot, speed)
+    assert math.hypot(vx, vy) == pytest.approx(math.hypot(*wish), rel=1e-12)
+    wished = math.atan2(wish[1], wish[0])
+    assert _passing_distance(rel, robot_v, speed, wished) < clearance - 0.01  # the wish itself would pass too near
+    off = math.remainder(math.atan2(vy, vx) - wished, 2 * math.pi)
+    assert math.degrees(off) / 2.5 == pytest.approx(round(math.degrees(off) / 2.5), abs=1e-6)
+    assert _passing_distance(rel, robot_v, speed, wished + off) >= clearance - 1e-3
+    for k in range(1, round(abs(math.degrees(off)) / 2.5)):  # every nearer heading, either side, passes too near
+        for side in (1.0, -1.0):
+            assert _passing_distance(rel, robot_v, speed, wished + side * math.radians(2.5 * k)) < clearance + 1e-3
+
+
+def test_beyond_the_onset_distance_it_keeps_its_wish() -> None:
+    """Further than the onset distance (3.6 m) it does not steer around the robot, even straight
+    ahead; a behaviour without an onset distance steers at any distance."""
+    person = _still_person()
+    onset = person.cfg.behaviour.onset_distance
+    for robot, wish in ((Pose(onset + 0.5, 0.3, 0.0), (1.0, 0.0)), (Pose(0.3, onset + 0.5, 0.0), (0.0, 1.0))):
+        assert person._keep_clear(wish[0], wish[1], robot, FIELD.walk_speed) == wish
+    anywhere = _still_person(behaviour=PARTICIPANT_BEHAVIOUR.model_copy(update={"onset_distance": None}))
+    assert anywhere._keep_clear(1.0, 0.0, Pose(onset + 0.5, 0.3, 0.0), FIELD.walk_speed) != (1.0, 0.0)
