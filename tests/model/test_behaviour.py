@@ -165,3 +165,18 @@ def test_an_agent_on_top_of_the_other_makes_no_social_movement() -> None:
         me = Pose(1.5, -0.5, 0.7)
         after = behave(me, Pose(1.5, -0.5, -2.0), s, B)
         assert (after.x, after.y) == (me.x, me.y) and after.yaw == pytest.approx(me.yaw, abs=1e-12)
+
+
+def test_the_control_gradient_is_the_derivative_of_my_presence_in_the_others_view() -> None:
+    """G1 = d I(r, theta_ji) / d p_i in the frame (u, n): checked against central differences of
+    I when I step along u (toward the other) and along n (sideways), inside and beyond r0."""
+    h = 1e-6
+    for r, bearing, my_yaw, other_yaw in [(2.3, 0.4, 0.0, 2.0), (1.6, -1.1, 0.5, -0.3), (0.8, 2.5, -1.0, 1.0), (3.0, 0.0, 0.0, 2.8)]:
+        other = Pose(r * math.cos(bearing), r * math.sin(bearing), other_yaw)
+        me = Pose(0.0, 0.0, my_yaw)
+        g = social_gradient(me, other, B)
+        n = (-g.uy, g.ux)
+        def d(ex: float, ey: float) -> float:
+            return (presence(Pose(ex * h, ey * h, my_yaw), other) - presence(Pose(-ex * h, -ey * h, my_yaw), other)) / (2 * h)
+        assert g.g1r == pytest.approx(d(g.ux, g.uy), abs=1e-6)
+        assert g.g1t == pytest.approx(d(*n), abs=1e-6)
