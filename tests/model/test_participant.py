@@ -15,7 +15,7 @@ from model.geometry import Pose
 from model.params import PARTICIPANT_BEHAVIOUR, FieldConfig, ModelRobotConfig, ParticipantConfig, State
 from model.protocol import trial_targets
 from model.simulation import run_phase
-from model.trial import PhaseRun
+from model.trial import PhaseRun, object_position
 from model.update import consider_bounded
 
 FIELD = FieldConfig()
@@ -208,3 +208,16 @@ def test_beyond_the_onset_distance_it_keeps_its_wish() -> None:
         assert person._keep_clear(wish[0], wish[1], robot, FIELD.walk_speed) == wish
     anywhere = _still_person(behaviour=PARTICIPANT_BEHAVIOUR.model_copy(update={"onset_distance": None}))
     assert anywhere._keep_clear(1.0, 0.0, Pose(onset + 0.5, 0.3, 0.0), FIELD.walk_speed) != (1.0, 0.0)
+
+
+def test_the_object_is_held_its_offset_in_front_of_the_robot() -> None:
+    for yaw in (0.0, 0.7, 2.4, -2.0):
+        robot = Pose(1.0, -2.0, yaw)
+        ox, oy = object_position(robot, FIELD)
+        assert math.hypot(ox - robot.x, oy - robot.y) == pytest.approx(FIELD.object_offset, rel=1e-12)
+        assert math.atan2(oy - robot.y, ox - robot.x) == pytest.approx(yaw, abs=1e-12)
+
+
+def test_the_model_robot_exposes_the_grid_its_estimator_searches() -> None:
+    robot = ModelRobot(ModelRobotConfig(psi=0.005), Pose(0.0, 0.0, 0.0))
+    assert robot.grid is robot.estimator.grid  # the benchmark (hai bench model) searches on it

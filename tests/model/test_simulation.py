@@ -250,3 +250,36 @@ def test_the_random_walkers_path_from_a_recorded_seed_is_frozen_because_logs_are
     for _ in range(400):
         p = rw.step(far, far, FIELD)
     assert tuple(p) == pytest.approx((-1.3147244049143738, 5.39960554759958, -0.8015370783150653), rel=1e-9, abs=1e-12)
+
+
+def test_a_task_the_simulated_participant_cannot_finish_is_skipped_after_the_cap_and_counted() -> None:
+    """run_phase's cap: after max_task_ticks ticks of one task it skips the task and counts it."""
+    rng = np.random.default_rng(0)
+    person = SimulatedParticipant(draw_participant(PopulationConfig(), rng), Pose(*FIELD.start), rng)
+    res = run_phase(PhaseRun(["pole:4", "pole:1", "pole:3"], FIELD, StillRobot(Pose(*FIELD.home, 0.0)), person.pose), person, max_task_ticks=7)
+    assert res.timed_out_tasks == 3
+    assert [sum(1 for r in res.records if r.task == t) for t in (1, 2, 3)] == [7, 7, 7]  # the 7th tick ends it
+    assert [r.task for r in res.records if "skipped" in r.events] == [1, 2, 3]
+
+
+def test_make_robot_puts_each_condition_at_the_fields_home() -> None:
+    field = FieldConfig(home=(1.5, -2.0))
+    for cond in [ModelRobotConfig(psi=0.005), RandomWalkerConfig(), None]:
+        robot = make_robot(cond, field, np.random.default_rng(0))
+        assert (robot.pose.x, robot.pose.y) == (1.5, -2.0)
+        assert isinstance(robot.pose.yaw, float)
+    assert make_robot(None, field, np.random.default_rng(0)).pose.yaw == 0.0  # a still robot faces +x
+
+
+def test_a_fleeing_model_robot_is_kept_inside_the_field() -> None:
+    """A model robot that avoids (c = a = -1) a participant closing in from the centre backs
+    into the wall; the field's walls stop it."""
+    hx = FIELD.width / 2 - FIELD.wall_margin
+    robot = ModelRobot(ModelRobotConfig(psi=0.0, initial=State(c=-1.0, a=-1.0)), Pose(hx - 0.3, 0.0, math.pi))
+    person = Pose(hx - 1.5, 0.0, 0.0)
+    xs = []
+    for _ in range(200):
+        robot.step(person, person, FIELD)
+        xs.append(robot.pose.x)
+    assert max(xs) <= hx + 1e-9
+    assert max(xs) == pytest.approx(hx)  # it did reach the wall
