@@ -79,3 +79,29 @@ def test_the_robot_seed_scheme_is_frozen_because_logs_are_re_run_from_it() -> No
     assert robot_seed(20261216, 2) == 4786564560689997892
     assert robot_seed(0, 0) == 2120513025230321909
     assert all(0 <= robot_seed(s, t) < 2**63 for s in (0, 1, 2**40) for t in (1, 2, 3))  # fits a signed 64-bit column
+
+
+@pytest.mark.parametrize("n_tasks", [4, 5, 10])
+def test_every_object_count_that_fits_without_two_in_a_row_is_accepted_and_one_more_refused(n_tasks: int) -> None:
+    """Up to (n + 1) // 2 objects fit among n tasks with no two adjacent (0 included); more cannot."""
+    most = (n_tasks + 1) // 2
+    for k in range(most + 1):
+        t = trial_targets(7, FIELD, n_tasks=n_tasks, n_objects=k)
+        assert len(t) == n_tasks and t.count(OBJECT) == k
+        assert not any(a == b == OBJECT for a, b in zip(t, t[1:]))
+    for k in (most + 1, -1):
+        with pytest.raises(ValueError, match="without two in a row"):
+            trial_targets(7, FIELD, n_tasks=n_tasks, n_objects=k)
+
+
+def test_the_first_pole_is_opposite_the_start_side_wherever_the_start_is() -> None:
+    right = FIELD.model_copy(update={"start": (6.4, 0.0, 3.14159)})
+    for field, first_side in ((FIELD, 1), (right, -1)):
+        for seed in range(5):
+            assert pole_sides(walk_targets(seed, 3, field))[0] == first_side
+            assert field.side(pole_index(trial_targets(seed, field, n_objects=0)[0])) == first_side
+
+
+def test_a_poles_side_is_the_sign_of_its_x_however_near_the_centre() -> None:
+    field = FieldConfig(poles={0: (-0.5, 1.0), 1: (0.5, 1.0), 2: (-7.0, 0.0), 3: (7.0, 0.0)})
+    assert [field.side(k) for k in range(4)] == [-1, 1, -1, 1]

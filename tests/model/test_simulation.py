@@ -283,3 +283,13 @@ def test_a_fleeing_model_robot_is_kept_inside_the_field() -> None:
         xs.append(robot.pose.x)
     assert max(xs) <= hx + 1e-9
     assert max(xs) == pytest.approx(hx)  # it did reach the wall
+
+
+def test_the_recorded_social_state_is_the_approach_state_toward_the_object_and_the_running_state_otherwise() -> None:
+    rng = np.random.default_rng(0)
+    cfg = ParticipantConfig(initial=State(c=-0.4, a=-0.2), psi=0.0)
+    person = SimulatedParticipant(cfg, Pose(*FIELD.start), rng)
+    res = run_phase(PhaseRun([OBJECT, "pole:4"], FIELD, StillRobot(Pose(*FIELD.home, 0.0)), person.pose), person, max_task_ticks=5)
+    approach = (cfg.approach_state.c, cfg.approach_state.a)
+    assert [s for s, r in zip(res.participant_states, res.records) if r.task == 1] == [approach] * 5
+    assert [s for s, r in zip(res.participant_states, res.records) if r.task == 2] == [(-0.4, -0.2)] * 5
