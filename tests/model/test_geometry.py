@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from model.field import in_field
-from model.geometry import wrap, wrap_array
+from model.geometry import facing, wrap, wrap_array
 from model.params import FieldConfig
 
 
@@ -27,3 +27,9 @@ def test_in_field_includes_the_walls_and_nothing_beyond() -> None:
         assert in_field(p, f), p
     for p in [(hx + 1e-9, 0.0), (-hx - 1e-9, 0.0), (0.0, hy + 1e-9), (0.0, -hy - 1e-9), (hy + 0.5, hy + 0.5)]:
         assert not in_field(p, f), p
+
+
+def test_facing_points_from_one_point_to_the_other_and_is_zero_for_one_point() -> None:
+    assert facing((1.0, 2.0), (4.0, 6.0)) == math.atan2(4.0, 3.0)
+    assert facing((-1.0, -2.0), (-3.0, -2.0)) == math.pi
+    assert facing((1.5, -0.5), (1.5, -0.5)) == 0.0

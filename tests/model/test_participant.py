@@ -221,3 +221,28 @@ def test_the_object_is_held_its_offset_in_front_of_the_robot() -> None:
 def test_the_model_robot_exposes_the_grid_its_estimator_searches() -> None:
     robot = ModelRobot(ModelRobotConfig(psi=0.005), Pose(0.0, 0.0, 0.0))
     assert robot.grid is robot.estimator.grid  # the benchmark (hai bench model) searches on it
+
+
+def test_its_keys_turn_toward_the_wish_outside_the_deadband_and_walk_unless_far_off_or_held_back() -> None:
+    """_keys: A (left) or D (right) while the heading error exceeds the deadband, turning no faster
+    than the avatar (and not past the wish); W while the error is within walk_angle and the wish
+    is at least `hesitate` times the goal weight; nothing held for no wish."""
+    person = _still_person(deadband_deg=2.0, walk_angle_deg=30.0, hesitate=0.3)
+    full = FIELD.turn_speed
+
+    def keys(deg: float, strength: float = 2.0, w: float = 2.0) -> tuple[str, float, float]:
+        a = math.radians(deg)
+        fwd, turn = person._keys(strength * math.cos(a), strength * math.sin(a), w, FIELD)
+        return person.keys, fwd, turn
+
+    assert keys(20.0) == ("WA", FIELD.walk_speed, full)
+    assert keys(-20.0) == ("WD", FIELD.walk_speed, -full)
+    assert keys(1.0) == ("W", FIELD.walk_speed, 0.0)
+    k, fwd, turn = keys(3.0)  # less than one tick's turn away: only as far as the wish
+    assert (k, fwd) == ("WA", FIELD.walk_speed) and turn == pytest.approx(math.radians(3.0) / 0.05)
+    assert keys(90.0) == ("A", 0.0, full)  # far off: it turns in place
+    assert keys(-150.0) == ("D", 0.0, -full)
+    assert keys(1.0, strength=0.5, w=2.0) == ("", 0.0, 0.0)  # 0.5 < 0.3 * 2: held back, it stops
+    assert keys(1.0, strength=0.7, w=2.0) == ("W", FIELD.walk_speed, 0.0)
+    person._keys(0.0, 0.0, 2.0, FIELD)
+    assert (person.keys, person._keys(0.0, 0.0, 2.0, FIELD)) == ("", (0.0, 0.0))

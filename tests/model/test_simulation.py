@@ -293,3 +293,34 @@ def test_the_recorded_social_state_is_the_approach_state_toward_the_object_and_t
     approach = (cfg.approach_state.c, cfg.approach_state.a)
     assert [s for s, r in zip(res.participant_states, res.records) if r.task == 1] == [approach] * 5
     assert [s for s, r in zip(res.participant_states, res.records) if r.task == 2] == [(-0.4, -0.2)] * 5
+
+
+def test_the_robot_is_reset_to_the_fields_home_facing_the_participant_at_each_task_start() -> None:
+    field = FieldConfig(home=(1.5, -2.0))
+    robot = ModelRobot(ModelRobotConfig(psi=0.005), Pose(4.0, 4.0, 0.0))
+    here = Pose(*field.start)
+    phase = PhaseRun(["pole:4", "pole:1"], field, robot, here)
+    assert phase.prepare() is True and phase.prepare() is False  # only a task's first tick begins it
+    assert (robot.pose.x, robot.pose.y) == (1.5, -2.0)
+    assert robot.pose.yaw == pytest.approx(math.atan2(here.y + 2.0, here.x - 1.5))
+
+
+def test_the_object_is_reached_within_reach_object_of_the_robot_in_any_direction() -> None:
+    robot = StillRobot(Pose(1.0, 1.0, 0.0))
+    phase = PhaseRun([OBJECT], FIELD, robot, Pose(*FIELD.start))
+    r = FIELD.reach_object
+    for dx, dy in [(0.0, 0.99 * r), (0.99 * r, 0.0), (0.7 * r, -0.7 * r)]:
+        assert phase.reached(Pose(1.0 + dx, 1.0 + dy, 0.0))
+    for dx, dy in [(0.0, 1.01 * r), (1.01 * r, 0.0), (0.72 * r, -0.72 * r)]:
+        assert not phase.reached(Pose(1.0 + dx, 1.0 + dy, 0.0))
+
+
+def test_a_phase_that_is_over_refuses_another_tick() -> None:
+    phase = PhaseRun(["pole:4"], FIELD, None, Pose(*FIELD.start))
+    phase.step(Pose(*FIELD.start))
+    phase.skip()
+    phase.step(Pose(*FIELD.start))
+    assert phase.done
+    with pytest.raises(RuntimeError) as over:
+        phase.step(Pose(*FIELD.start))
+    assert str(over.value) == "the phase is over"
