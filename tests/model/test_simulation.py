@@ -324,3 +324,40 @@ def test_a_phase_that_is_over_refuses_another_tick() -> None:
     with pytest.raises(RuntimeError) as over:
         phase.step(Pose(*FIELD.start))
     assert str(over.value) == "the phase is over"
+
+
+def test_each_tick_records_the_model_robots_estimate_and_none_for_a_robot_without_one() -> None:
+    robot = ModelRobot(ModelRobotConfig(psi=0.005), Pose(0.0, 0.0, 0.0))
+    phase = PhaseRun(["pole:4"], FIELD, robot, Pose(*FIELD.start))
+    p = Pose(*FIELD.start)
+    for _ in range(5):
+        p = Pose(p.x + 0.05, p.y, p.yaw)
+        assert phase.step(p).robot_est == robot.est
+    assert PhaseRun(["pole:4"], FIELD, StillRobot(Pose(0.0, 0.0, 0.0)), p).step(p).robot_est is None
+
+
+def test_a_phases_robot_is_kept_inside_the_field() -> None:
+    """PhaseRun steps its robot within the phase's field: a walker heading straight for a wall stops there."""
+    cfg = RandomWalkerConfig(heading_sigma=0.0, wall_margin=0.0)
+    rw = RandomWalker(cfg, Pose(*FIELD.home, 0.0), np.random.default_rng(3))
+    phase = PhaseRun(["pole:4"], FIELD, rw, Pose(*FIELD.start))
+    hx, hy = FIELD.width / 2 - FIELD.wall_margin, FIELD.height / 2 - FIELD.wall_margin
+    far = Pose(*FIELD.start)
+    xy = np.array([(r.robot.x, r.robot.y) for r in (phase.step(far) for _ in range(300))])  # 12 m at 0.8 m/s
+    assert np.all(np.abs(xy[:, 0]) <= hx + 1e-9) and np.all(np.abs(xy[:, 1]) <= hy + 1e-9)
+    assert np.any(np.isclose(np.abs(xy[:, 0]), hx) | np.isclose(np.abs(xy[:, 1]), hy))  # it did reach a wall
+
+
+def test_the_model_robot_sees_the_participants_move_between_ticks() -> None:
+    """Each tick the robot observes the participant's move since the last tick: one walking
+    straight at it is estimated as approaching (c_hat > 0), one standing still is not."""
+    ests = []
+    for speed in (0.06, 0.0):
+        robot = ModelRobot(ModelRobotConfig(psi=0.005), Pose(0.0, 0.0, 0.0))
+        phase = PhaseRun(["pole:4"], FIELD, robot, Pose(-3.0, 0.0, 0.0))
+        p = Pose(-3.0, 0.0, 0.0)
+        for _ in range(15):
+            p = Pose(p.x + speed, 0.0, 0.0)
+            rec = phase.step(p)
+        ests.append(rec.robot_est[0])
+    assert ests[0] > 0.2 and abs(ests[1]) < 0.2, ests
