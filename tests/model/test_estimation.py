@@ -17,7 +17,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from model.behaviour import Gradient, behave, social_gradient
-from model.estimation import Estimator, Grid, estimate, estimate_naive, likelihood
+from model.estimation import Estimator, Grid, _squared_error, estimate, estimate_naive, likelihood
 from model.geometry import Pose
 from model.params import PARTICIPANT_BEHAVIOUR, Behaviour, EstimatorConfig
 
@@ -198,3 +198,24 @@ def test_the_plain_loop_matches_the_search_when_the_minimum_distance_is_the_pers
         closer += math.hypot(moved.x, moved.y) < b.min_distance
         assert estimate_naive(GRID, observer, other, moved, b, (0.0, 0.0)) == estimate(GRID, observer, other, moved, b, (0.0, 0.0))
     assert closer >= 2  # the case the minimum distance would change
+
+
+def test_the_windowed_estimator_sums_the_bounded_losses_with_exponential_forgetting() -> None:
+    """method="window": L summed over the ticks, each earlier tick weighted by exp(-DT / window_s);
+    method="one-step": the last tick alone. A new estimator starts from the neutral (0, 0)."""
+    observer, other = scene(2.0, 0.4, 0.0, math.pi)
+    moves = [behave(other, observer, (0.6, 0.3), B), behave(other, observer, (-0.5, 0.1), B)]
+    losses = [np.sqrt(np.minimum(_squared_error(Grid(EstimatorConfig()), observer, other, m, B), 12.0)) for m in moves]
+    est = Estimator(EstimatorConfig(method="window", window_s=0.5), B)
+    for m in moves:
+        est.update(observer, other, m)
+    assert est.loss == pytest.approx(losses[0] * math.exp(-0.05 / 0.5) + losses[1], abs=1e-12)
+    one = Estimator(EstimatorConfig(method="one-step"), B)
+    first = estimate(one.grid, observer, other, moves[0], B, (0.0, 0.0))
+    assert one.update(observer, other, moves[0]) == first
+    assert one.update(observer, other, moves[1]) == estimate(one.grid, observer, other, moves[1], B, first)
+    assert np.all(one.loss == 0.0)  # nothing is summed
+    for method in ("window", "one-step"):
+        fresh = Estimator(EstimatorConfig(method=method), B)
+        jumped = Pose(other.x + 5.0, other.y - 3.0, other.yaw + 1.0)
+        assert fresh.update(observer, other, jumped) == pytest.approx((0.0, 0.0), abs=1e-12)

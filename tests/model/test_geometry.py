@@ -33,3 +33,13 @@ def test_facing_points_from_one_point_to_the_other_and_is_zero_for_one_point() -
     assert facing((1.0, 2.0), (4.0, 6.0)) == math.atan2(4.0, 3.0)
     assert facing((-1.0, -2.0), (-3.0, -2.0)) == math.pi
     assert facing((1.5, -0.5), (1.5, -0.5)) == 0.0
+
+
+def test_block_stops_a_step_at_the_robot_radius_it_is_given_or_else_the_fields() -> None:
+    from model.field import block
+
+    field = FieldConfig()
+    robot = (2.0, 0.0)
+    for radius, stop in ((None, field.stop_robot), (0.8, 0.8)):
+        x, y = block((1.0, 0.0), (1.5, 0.0), field, robot, radius)
+        assert math.hypot(x - robot[0], y - robot[1]) == pytest.approx(stop)

@@ -96,7 +96,8 @@ def test_every_object_count_that_fits_without_two_in_a_row_is_accepted_and_one_m
 
 def test_the_first_pole_is_opposite_the_start_side_wherever_the_start_is() -> None:
     right = FIELD.model_copy(update={"start": (6.4, 0.0, 3.14159)})
-    for field, first_side in ((FIELD, 1), (right, -1)):
+    just_right = FIELD.model_copy(update={"start": (0.5, 0.0, 0.0)})
+    for field, first_side in ((FIELD, 1), (right, -1), (just_right, -1)):
         for seed in range(5):
             assert pole_sides(walk_targets(seed, 3, field))[0] == first_side
             assert field.side(pole_index(trial_targets(seed, field, n_objects=0)[0])) == first_side

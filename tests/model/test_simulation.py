@@ -361,3 +361,12 @@ def test_the_model_robot_sees_the_participants_move_between_ticks() -> None:
             rec = phase.step(p)
         ests.append(rec.robot_est[0])
     assert ests[0] > 0.2 and abs(ests[1]) < 0.2, ests
+
+
+def test_a_phase_without_targets_is_refused_saying_so() -> None:
+    with pytest.raises(ValueError) as refused:
+        PhaseRun([], FIELD, None, Pose(*FIELD.start))
+    assert str(refused.value) == "a phase needs at least one target"
+    with pytest.raises(ValueError) as refused:
+        PhaseRun([OBJECT], FIELD, None, Pose(*FIELD.start))
+    assert str(refused.value) == "object targets need a robot"
