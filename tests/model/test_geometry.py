@@ -43,3 +43,17 @@ def test_block_stops_a_step_at_the_robot_radius_it_is_given_or_else_the_fields()
     for radius, stop in ((None, field.stop_robot), (0.8, 0.8)):
         x, y = block((1.0, 0.0), (1.5, 0.0), field, robot, radius)
         assert math.hypot(x - robot[0], y - robot[1]) == pytest.approx(stop)
+
+
+def test_keep_distance_pulls_a_step_back_along_the_line_from_the_other_wherever_it_stands() -> None:
+    from model.geometry import keep_distance
+
+    other = (2.0, 1.0)
+    before = (2.0 - 1.0, 1.0 - 0.2)  # 1.02 m from it
+    after = (2.0 - 0.3, 1.0 - 0.1)  # a step to 0.32 m
+    x, y = keep_distance(before, after, other, 0.6)
+    assert math.hypot(x - other[0], y - other[1]) == pytest.approx(0.6)
+    assert math.atan2(y - other[1], x - other[0]) == pytest.approx(math.atan2(after[1] - other[1], after[0] - other[0]))
+    # Already closer than d_min: it may not close in further than it was.
+    x, y = keep_distance((1.6, 1.0), (1.7, 1.0), other, 0.6)
+    assert math.hypot(x - other[0], y - other[1]) == pytest.approx(0.4)

@@ -177,7 +177,7 @@ def _passing_distance(rel: tuple[float, float], robot_v: tuple[float, float], sp
 
 @pytest.mark.parametrize(
     ("rel", "robot_v", "wish"),
-    [((2.0, 0.1), (0.0, 0.0), (1.0, 0.0)), ((1.5, 1.2), (0.0, -0.8), (0.8, 0.6)), ((2.5, -0.4), (0.5, 0.0), (1.0, 0.1)), ((-1.0, 2.0), (0.3, -0.6), (-0.3, 1.1))],
+    [((3.0, -0.95), (0.0, 0.0), (1.0, 0.0)), ((2.0, 0.1), (0.0, 0.0), (1.0, 0.0)), ((1.5, 1.2), (0.0, -0.8), (0.8, 0.6)), ((2.5, -0.4), (0.5, 0.0), (1.0, 0.1)), ((-1.0, 2.0), (0.3, -0.6), (-0.3, 1.1))],
 )  # fmt: skip
 def test_within_the_onset_distance_it_takes_the_nearest_heading_that_passes_the_robot_at_its_clearance(rel, robot_v, wish) -> None:
     """_keep_clear: if walking where it wishes would bring the robot (at its seen velocity) nearer

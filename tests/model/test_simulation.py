@@ -370,3 +370,12 @@ def test_a_phase_without_targets_is_refused_saying_so() -> None:
     with pytest.raises(ValueError) as refused:
         PhaseRun([OBJECT], FIELD, None, Pose(*FIELD.start))
     assert str(refused.value) == "object targets need a robot"
+
+
+def test_a_phase_resumed_mid_task_is_capped_from_its_resumption() -> None:
+    rng = np.random.default_rng(0)
+    person = SimulatedParticipant(draw_participant(PopulationConfig(), rng), Pose(*FIELD.start), rng)
+    phase = PhaseRun(["pole:4", "pole:1"], FIELD, StillRobot(Pose(*FIELD.home, 0.0)), person.pose)
+    phase.resume_at(task_index=0, tick=50, participant=person.pose, mid_task=True)
+    res = run_phase(phase, person, max_task_ticks=7)
+    assert [sum(1 for r in res.records if r.task == t) for t in (1, 2)] == [7, 7] and res.timed_out_tasks == 2
