@@ -47,3 +47,20 @@ def test_bench_load_in_steps_loses_no_row_and_prints_one_line_per_step_and_the_c
     assert ceiling["participants_within_budget"] == (held[-1] if held else 0)
     assert ceiling["participants_filling_one_core"] > 0
     assert "lost rows" in r.stderr and "ceiling:" in r.stderr  # the tables go to stderr with --json
+
+
+@pytest.mark.slow
+def test_bench_load_with_views_reads_every_pages_view_and_times_its_key_downs_to_the_camera() -> None:
+    r = subprocess.run(
+        [*HAI, "bench", "load", "--participants", "3", "--minutes", "0.2", "--warmup", "1", "--views", "--json"],
+        cwd=REPO, capture_output=True, text=True, timeout=400,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["views"] is True and out["lost_rows"] == 0, out
+    assert out["view_messages"] > 0 and out["view_mib"] > 0  # the pages read their viser frames through the proxy
+    # Each key-down of the simulated pages is timed to the first frame that moved its camera.
+    assert out["server_key_to_camera_samples"] > 0, out
+    p50, p95, p99 = (out[f"server_key_to_camera_ms_p{q}"] for q in (50, 95, 99))
+    assert 0 < p50 <= p95 <= p99, out
+    assert "key-down -> camera written" in r.stderr
