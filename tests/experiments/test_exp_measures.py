@@ -3,12 +3,19 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from experiments.measures import PER_TRIAL_COLUMNS, a_void, frame_abs_sin, path_length, per_trial
+from experiments.measures import (
+    PER_TRIAL_COLUMNS,
+    a_void,
+    frame_abs_sin,
+    path_length,
+    per_trial,
+)
 
 
 def test_straight_walk_to_the_pole_gives_zero() -> None:
@@ -151,3 +158,51 @@ def test_a_task_without_rows_or_frames_has_no_a_void_and_no_warning() -> None:
     assert math.isnan(a_void(empty, empty, empty, empty))
     one = np.array([1.0])
     assert math.isnan(a_void(one, one, one + 2.0, one))  # one row: no frame
+
+
+def test_a_missing_position_given_as_none_is_skipped_like_nan() -> None:
+    # Rows read from SQLite give NULL as None: the position is missing, not an error.
+    x_nan, y_nan = [0.0, 1.0, np.nan, 3.0, 4.0], [0.0, 0.0, np.nan, 0.0, 0.0]
+    x_none, y_none = [0.0, 1.0, None, 3.0, 4.0], [0.0, 0.0, None, 0.0, 0.0]
+    tx, ty = np.array([0.0, 0.0, 0.0, 3.0, 3.0]), np.full(5, 10.0)
+    expected = a_void(x_nan, y_nan, tx, ty)
+    assert expected == pytest.approx(1.0)  # frames 0 and 3 only, each at right angles to its target
+    assert a_void(x_none, y_none, tx, ty) == pytest.approx(expected)
+    assert a_void(x_none, y_nan, tx, ty) == pytest.approx(expected)
+    assert a_void(x_nan, y_none, tx, ty) == pytest.approx(expected)
+    valid = np.array([True, False, False, True])
+    assert path_length(x_none, y_none, valid) == pytest.approx(2.0)
+
+
+def test_positions_of_unequal_length_are_refused_saying_so() -> None:
+    with pytest.raises(ValueError, match=r"^px and py must be 1-D arrays of equal length$"):
+        path_length([0.0, 1.0], [0.0, 1.0, 2.0])
+    with pytest.raises(ValueError, match=r"^px and py must be 1-D arrays of equal length$"):
+        a_void([0.0, 1.0, 2.0], [0.0, 1.0], [5.0] * 3, [5.0] * 3)
+
+
+def test_a_valid_mask_of_zeros_and_ones_selects_the_same_frames_as_booleans() -> None:
+    x, y = [0.0, 1.0, 3.0, 6.0], [0.0, 0.0, 0.0, 0.0]
+    assert path_length(x, y, [1, 0, 1]) == pytest.approx(4.0)
+    assert path_length(x, y, np.array([1, 0, 1], dtype=np.int64)) == pytest.approx(4.0)
+    s = frame_abs_sin(x, [0.0, 0.0, 1.0, 1.0], [9.0] * 4, [9.0] * 4, [0, 1, 1])
+    assert math.isnan(s[0]) and not np.isnan(s[1:]).any()
+
+
+def test_a_frame_moving_exactly_one_millimetre_counts() -> None:
+    # docs/DATA.md: frames moving *less* than 1 mm are skipped.
+    s = frame_abs_sin([0.0, 0.001], [0.0, 0.0], [0.0, 0.0], [5.0, 5.0])
+    assert s[0] == pytest.approx(1.0)
+
+
+def test_frames_within_a_metre_of_the_target_count() -> None:
+    s = frame_abs_sin([0.0, 0.1, 0.2], [0.0, 0.0, 0.0], [0.0] * 3, [0.5] * 3)
+    assert s[0] == pytest.approx(1.0)
+    assert s[1] == pytest.approx(0.5 / math.hypot(0.1, 0.5))
+
+
+def test_a_frame_starting_at_the_target_is_skipped_without_a_warning() -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        s = frame_abs_sin([0.0, 1.0, 2.0], [0.0, 0.0, 1.0], [0.0] * 3, [0.0] * 3)
+    assert math.isnan(s[0]) and s[1] == pytest.approx(math.sqrt(0.5))

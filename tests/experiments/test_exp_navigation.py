@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pandas as pd
@@ -14,7 +15,9 @@ from experiments.navigation import (
     STALL_SPEED,
     TASK_METRICS,
     agent_metrics,
+    heading_change,
     pair_metrics,
+    path_efficiency,
     task_metrics,
     time_to_collision,
 )
@@ -219,3 +222,118 @@ def test_time_to_collision_at_exactly_the_collision_distance_is_zero() -> None:
         w = np.array([[1.0, 0.0], [0.0, -1.0], [1.0, 0.0]])
         tau = time_to_collision(d, w, radius=radius)
         assert tau[0] == 0.0 and tau[1] == 0.0 and np.isnan(tau[2]), (radius, tau)
+
+
+def _walk_with_a_pause(n: int = 12, k: int = 6) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A robot walking along x, sent home at row k by a pause (the tick does not advance)."""
+    t = _ticks(n) * DT
+    x = np.where(np.arange(n) < k, 5.0 - t, 8.0 - (t - t[k]))
+    yaw = np.where(np.arange(n) < k, np.pi, np.pi / 2)
+    return x, yaw, _ticks(n), np.arange(n) == k
+
+
+def test_resumed_flags_given_as_zeros_and_ones_act_as_booleans() -> None:
+    # SQLite stores a boolean as 0 or 1, so a reader may hand the flags over as integers.
+    x, yaw, ticks, resumed = _walk_with_a_pause()
+    y = np.zeros_like(x)
+    expected = agent_metrics(x, y, yaw, ticks, resumed)
+    assert expected["speed_max"] == pytest.approx(1.0)  # the jump home is not a frame
+    np.testing.assert_equal(agent_metrics(x, y, yaw, ticks, resumed.astype(np.int64)), expected)
+    np.testing.assert_equal(agent_metrics(x, y, yaw, ticks, [int(r) for r in resumed]), expected)
+
+
+def test_ticks_and_flags_of_unequal_length_are_refused_saying_so() -> None:
+    with pytest.raises(ValueError, match=r"^ticks and resumed must be 1-D arrays of equal length$"):
+        agent_metrics(np.zeros(3), np.zeros(3), np.zeros(3), _ticks(3), np.zeros(2, bool))
+    with pytest.raises(ValueError, match=r"^ticks and resumed must be 1-D arrays of equal length$"):
+        pair_metrics(np.zeros(2), np.zeros(2), np.ones(2), np.ones(2), _ticks(2), np.zeros(3, bool))
+
+
+def test_positions_not_one_per_row_are_refused_saying_so() -> None:
+    with pytest.raises(ValueError, match=r"^positions must have one entry per row \(4\), got shape \(3, 2\)$"):
+        agent_metrics(np.zeros(3), np.zeros(3), np.zeros(4), _ticks(4), np.zeros(4, bool))
+
+
+def test_a_missing_position_or_yaw_given_as_none_counts_as_missing() -> None:
+    # Rows read from SQLite give NULL as None.
+    x, yaw, ticks, resumed = _walk_with_a_pause()
+    y = np.zeros_like(x)
+    x_nan, yaw_nan = x.copy(), yaw.copy()
+    x_nan[3] = yaw_nan[3] = np.nan
+    x_none, y_none, yaw_none = list(x_nan), list(y), list(yaw_nan)
+    x_none[3] = y_none[3] = yaw_none[3] = None
+    expected = agent_metrics(x_nan, y, yaw_nan, ticks, resumed)
+    assert expected["speed_max"] == pytest.approx(1.0) and math.isnan(expected["path_efficiency"])
+    np.testing.assert_equal(agent_metrics(x_none, y_none, yaw_none, ticks, resumed), expected)
+    np.testing.assert_equal(agent_metrics(x_nan, y_none, yaw_nan, ticks, resumed), expected)
+    p = np.arange(len(x)) * DT
+    np.testing.assert_equal(
+        pair_metrics(p, y, x_none, y_none, ticks, resumed), pair_metrics(p, y, x_nan, y, ticks, resumed)
+    )
+
+
+def test_a_straight_frame_of_one_millimetre_has_path_efficiency_one() -> None:
+    # docs/DATA.md: NaN only for a path *shorter* than 1 mm.
+    assert path_efficiency(np.array([[0.0, 0.0], [0.001, 0.0]]), np.array([True])) == 1.0
+    assert path_efficiency(np.array([[2.0, 1.0], [2.0, 3.0]]), np.array([True])) == 1.0
+    assert math.isnan(path_efficiency(np.array([[0.0, 0.0], [0.0009, 0.0]]), np.array([True])))
+
+
+def test_path_efficiency_sums_the_chord_of_each_stretch_between_pauses() -> None:
+    # Stretch 1: (0,0) -> (1,0) -> (1,1), chord sqrt 2; a pause; stretch 2: (5,5) -> (6,5), chord 1.
+    p = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [5.0, 5.0], [6.0, 5.0]])
+    cont = np.array([True, True, False, True])
+    assert path_efficiency(p, cont) == pytest.approx((math.sqrt(2.0) + 1.0) / 3.0)
+
+
+def test_path_efficiency_of_a_straight_walk_never_exceeds_one() -> None:
+    rng = np.random.default_rng(0)
+    ratios = []
+    for _ in range(300):
+        t = np.sort(rng.random(int(rng.integers(3, 30))))
+        p = np.outer(t, rng.normal(size=2)) + rng.normal(size=2)
+        ratios.append(np.hypot(*(p[-1] - p[0])) / np.hypot(*np.diff(p, axis=0).T).sum())
+        e = path_efficiency(p, np.ones(len(p) - 1, bool))
+        assert e == pytest.approx(1.0) and e <= 1.0
+    assert max(ratios) > 1.0  # the rounding this guards against does occur in the sample
+
+
+def test_heading_change_is_nan_when_no_frame_has_both_yaws() -> None:
+    assert math.isnan(heading_change([np.nan, 0.0, np.nan], np.array([True, True])))
+    assert math.isnan(heading_change([0.0, 1.0], np.array([False])))
+    assert heading_change([0.0, 1.0, np.nan], np.array([True, True])) == pytest.approx(1.0)
+
+
+def test_a_task_without_a_one_tick_frame_has_no_speed_figures_and_warns_of_nothing() -> None:
+    ticks = np.array([0, 2, 4, 6])  # every frame spans a missed tick
+    x = ticks * DT
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        m = agent_metrics(x, np.zeros(4), np.zeros(4), ticks, np.zeros(4, bool))
+    for key in ("speed_mean", "speed_max", "accel_max", "jerk_mean", "stalled_s"):
+        assert math.isnan(m[key]), key
+    assert m["path_efficiency"] == pytest.approx(1.0) and m["heading_change"] == 0.0
+
+
+def test_moving_exactly_one_millimetre_per_tick_is_not_stalled() -> None:
+    # docs/DATA.md: stalled means slower than 1 mm per tick.
+    n = 5
+    x = np.arange(n) * 0.001
+    m = agent_metrics(x, np.zeros(n), np.zeros(n), _ticks(n), np.zeros(n, bool))
+    assert m["speed_mean"] == pytest.approx(STALL_SPEED) and m["speed_max"] == pytest.approx(STALL_SPEED)
+    assert m["stalled_s"] == 0.0
+
+
+def test_a_path_grazing_the_collision_distance_has_its_time_to_collision_at_the_touch() -> None:
+    r = 0.5
+    d = np.array([[-5.0, r]])  # the robot passes at exactly r, 5 m ahead along x at 1 m/s
+    assert time_to_collision(d, np.array([[1.0, 0.0]]), radius=r)[0] == pytest.approx(5.0)
+
+
+def test_a_distance_exactly_at_a_zones_bound_is_outside_that_zone() -> None:
+    # docs/DATA.md: the share of rows with the distance *below* the bound.
+    n = 4
+    px = np.zeros(n)
+    rx = np.array([0.45, 0.45, 1.0, 1.0])
+    m = pair_metrics(px, np.zeros(n), rx, np.zeros(n), _ticks(n), np.zeros(n, bool))
+    assert m["share_intimate"] == 0.0 and m["share_personal"] == 1.0
