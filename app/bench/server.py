@@ -149,9 +149,9 @@ def _difference(on: list[float], off: list[float], q: float) -> list[float] | No
     def stat(a: Any, b: Any, axis: int = -1) -> Any:
         return np.quantile(a, q, axis=axis) - np.quantile(b, q, axis=axis)
 
-    ci = bootstrap((np.asarray(on), np.asarray(off)), stat, vectorized=True, n_resamples=4000, method="percentile", random_state=0)
-    return [round(float(stat(np.asarray(on), np.asarray(off))), 1), round(float(ci.confidence_interval.low), 1),
-            round(float(ci.confidence_interval.high), 1)]  # fmt: skip
+    a, b = np.asarray(on), np.asarray(off)
+    ci = bootstrap((a, b), stat, vectorized=True, n_resamples=4000, method="percentile", random_state=0).confidence_interval
+    return [round(float(stat(a, b)), 1), round(float(ci.low), 1), round(float(ci.high), 1)]
 
 
 def _browser_latency(srv: BenchServer, repeats: int = 120) -> dict[str, Any]:

@@ -261,7 +261,8 @@ class LiveSession:
         cannot flood the view.
 
         A key that went down just now has moved the avatar by nothing yet, so its own frame
-        sends no camera; its first follow-up then comes after `first_motion` (if shorter)."""
+        sends no camera; its first follow-up then comes after `first_motion` instead (after
+        `min_interval` if `first_motion` is 0)."""
         if self.scene is None:
             return
         moved = None
