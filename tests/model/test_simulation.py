@@ -379,3 +379,22 @@ def test_a_phase_resumed_mid_task_is_capped_from_its_resumption() -> None:
     phase.resume_at(task_index=0, tick=50, participant=person.pose, mid_task=True)
     res = run_phase(phase, person, max_task_ticks=7)
     assert [sum(1 for r in res.records if r.task == t) for t in (1, 2)] == [7, 7] and res.timed_out_tasks == 2
+
+
+def test_the_robot_does_not_see_the_move_between_a_tasks_last_row_and_the_next_tasks_first() -> None:
+    """That move belongs to neither task (docs/DATA.md): on the next task's first tick the robot,
+    just sent home, sees the participant standing, as on a phase's very first tick, though the
+    same 6 cm within a task would move its estimate."""
+    cfg = ModelRobotConfig(psi=0.005)
+    last, first = Pose(-2.0, 0.0, 0.0), Pose(-1.94, 0.0, 0.0)  # the first task skipped here, then 6 cm toward home
+    phase = PhaseRun(["pole:4", "pole:1"], FIELD, ModelRobot(cfg, Pose(0.0, 0.0, 0.0)), Pose(-3.0, 0.0, 0.0))
+    phase.skip()
+    assert phase.step(last).events == ("task_start", "skipped")
+    rec = phase.step(first)
+    assert rec.task == 2 and rec.events == ("task_start",)
+    # The robot's home pose faces the participant along -x either way.
+    alone = PhaseRun(["pole:1"], FIELD, ModelRobot(cfg, Pose(0.0, 0.0, 0.0)), first).step(first)
+    assert (rec.robot_est, rec.robot) == (alone.robot_est, alone.robot)
+    seen = PhaseRun(["pole:1"], FIELD, ModelRobot(cfg, Pose(0.0, 0.0, 0.0)), last)
+    seen.step(last)
+    assert seen.step(first).robot_est != alone.robot_est
