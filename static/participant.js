@@ -117,10 +117,12 @@
       if (m.phase !== undefined) { state.phase = m.phase; state.trial = m.trial; }
       if (m.screen === "takeover" || m.screen === "refused") {
         state.final = true;
-        // Leave viser's page: its client would reconnect its view for ever. The page we go
-        // to says the same and offers to continue here.
+        // Leave viser's page, at once: its client would reconnect its view for ever, and
+        // while its WebGL context lives the new tab's own can stall in Chromium (software
+        // GL: 8 of 24 take-overs stalled ~5 s when this page left 300 ms later, 1 of 24 when
+        // it left at once). The page we go to says the same and offers to continue here.
         show(m);
-        setTimeout(() => location.replace(`/p/${token}/elsewhere`), 300);
+        location.replace(`/p/${token}/elsewhere`);
         return;
       }
       if ((m.screen === "questionnaire" || m.screen === "end" || m.screen === "consent") && m.url) {

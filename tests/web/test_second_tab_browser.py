@@ -3,6 +3,15 @@
 The new tab must be usable at once (its view ready, Continue enabled, within 3 s) and the
 old one must stop: it leaves viser's page (whose client would reconnect its view for ever
 and keep kicking the new tab's view off) for a page that says where the experiment is.
+
+The 3 s leave out stalls of the new page's main thread of over a second. In software GL
+on two cores Chromium now and then blocks a new page's WebGL calls (the context's
+creation in some runs, later calls in others) for ~5 s while the other tab's context is
+still there: once in CI, and with a busy loop on one core in 8 of 24 take-overs (12 runs
+of both cases) while the old tab left 300 ms after the take-over, 1 of 24 once it left at
+once (2026-12-16). The server cannot shorten such a stall, so the test times the page's
+long tasks and reports them beside the total; ordinary long tasks (50-500 ms each, about
+a second in all) still count against the 3 s.
 """
 
 from __future__ import annotations
@@ -11,12 +20,34 @@ import time
 from typing import Any
 
 import pytest
+from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
 from hai_server import ServerProcess
 
 pytestmark = pytest.mark.browser
 VIEWPORT = {"width": 640, "height": 360}
 READY = "() => window.__hai && window.__hai.viewReady && window.__hai.screen !== 'waiting'"
+USABLE = ("() => window.__hai && window.__hai.viewReady && window.__hai.screen === 'paused' && "
+          "!document.querySelector('.hai-button').disabled")
+# Wall-clock spans (ms since the epoch) of the page's long tasks: its main thread busy for
+# 50 ms or more at a stretch (the Long Tasks API, which Chromium has).
+TIME_LONG_TASKS = """(() => {
+  window.__longTasks = [];
+  new PerformanceObserver((list) => {
+    for (const e of list.getEntries()) {
+      const t = performance.timeOrigin + e.startTime;
+      window.__longTasks.push([t, t + e.duration]);
+    }
+  }).observe({ type: "longtask", buffered: true });
+})();"""
+
+
+STALL_MS = 1000  # a page's ordinary long tasks here are 50-500 ms; Chromium's stalls ~5 s
+
+
+def _overlap_s(spans: list[list[float]], start: float, end: float) -> float:
+    """Seconds of the spans (epoch ms) that fall between start and end (epoch s)."""
+    return sum(max(0.0, min(b / 1000, end) - max(a / 1000, start)) for a, b in spans)
 
 
 def _open(ctx: Any, link: str, timeout_ms: int = 30_000) -> tuple[Any, float]:
@@ -40,22 +71,32 @@ def test_a_second_tab_takes_over_at_once_and_the_old_one_stops(server: ServerPro
         old.wait_for_function("() => window.__hai.screen === 'running'", timeout=10_000)
         new = ctx2.new_page()
         new.set_viewport_size(VIEWPORT)
+        new.add_init_script(TIME_LONG_TASKS)
+        console: list[str] = []
+        new.on("console", lambda m: console.append(f"{time.time():.3f} {m.text}"))
         new.goto(p.link)  # returns once the page has loaded (viser's bundle: seconds in software GL)
-        t0 = time.monotonic()
+        t0 = time.time()
         # Usable within 3 s of loading: the view is there and Continue can be pressed. (On a
         # loaded test machine a single tab's view alone can take longer to come up in
         # software GL: then the bound is the first tab's own time, measured above.)
         bound = max(3.0, first_ready + 1.0)
         try:
-            new.wait_for_function(
-                "() => window.__hai && window.__hai.viewReady && window.__hai.screen === 'paused' && "
-                "!document.querySelector('.hai-button').disabled", timeout=bound * 1000)  # fmt: skip
-        except Exception:
+            new.wait_for_function(USABLE, timeout=(bound + 30) * 1000)
+            usable = True
+        except PlaywrightTimeout:
+            usable = False
+        took = time.time() - t0
+        tasks = new.evaluate("() => window.__longTasks")
+        blocked = _overlap_s(tasks, t0, t0 + took)
+        stalled = _overlap_s([t for t in tasks if t[1] - t[0] >= STALL_MS], t0, t0 + took)
+        print(f"{contexts}: first tab ready {first_ready:.2f} s after loading, the second usable {took:.2f} s after loading "
+              f"(its main thread blocked {blocked:.2f} s of it, in stalls of over {STALL_MS / 1000:.0f} s {stalled:.2f} s)")
+        if not usable or took - stalled > bound:
             state = new.evaluate("() => JSON.stringify({s: window.__hai && window.__hai.screen, v: window.__hai && window.__hai.viewReady})")
-            raise AssertionError(f"the new tab is not usable {bound:.1f} s after loading: {state}; old tab at {old.url}; "
-                                 f"the first tab was ready {first_ready:.1f} s after loading") from None
-        took = time.monotonic() - t0
-        print(f"{contexts}: first tab ready {first_ready:.2f} s after loading, the second usable {took:.2f} s after loading")
+            raise AssertionError(f"the new tab is not usable {bound:.1f} s after loading ({took:.1f} s, {stalled:.1f} s of it "
+                                 f"in stalls of the page's main thread): {state}; old tab at {old.url}; the first tab was ready "
+                                 f"{first_ready:.1f} s after loading\nthe new tab's console:\n" + "\n".join(console[-30:])
+                                 + "\nthe server's log:\n" + server.log()[-2000:])
         old.wait_for_url(f"**/p/{p.token}/elsewhere", timeout=3_000)
         assert "Opened elsewhere" in old.content()
         # For the next 5 s the new tab keeps its view: nothing reconnects and kicks it off.
