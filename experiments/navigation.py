@@ -143,8 +143,9 @@ def time_to_collision(d: np.ndarray, w: np.ndarray, radius: float = COLLISION_DI
     closing = (ww > 0) & (dw < 0) & (disc >= 0)
     with np.errstate(invalid="ignore", divide="ignore"):
         tau = np.where(closing, (-dw - np.sqrt(np.where(closing, disc, 0.0))) / np.where(closing, ww, 1.0), np.nan)
-    tau = np.where(dd <= radius**2, 0.0, tau)
-    return np.where(np.isfinite(dd) & np.isfinite(ww), tau, np.nan)
+    tau = np.where(np.isfinite(ww), tau, np.nan)  # no velocity (after a pause): course unknown
+    tau = np.where(dd <= radius**2, 0.0, tau)  # but being that close needs no velocity
+    return np.where(np.isfinite(dd), tau, np.nan)
 
 
 def pair_metrics(px: ArrayLike, py: ArrayLike, rx: ArrayLike, ry: ArrayLike, ticks: ArrayLike, resumed: ArrayLike) -> dict[str, float]:

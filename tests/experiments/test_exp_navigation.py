@@ -337,3 +337,17 @@ def test_a_distance_exactly_at_a_zones_bound_is_outside_that_zone() -> None:
     rx = np.array([0.45, 0.45, 1.0, 1.0])
     m = pair_metrics(px, np.zeros(n), rx, np.zeros(n), _ticks(n), np.zeros(n, bool))
     assert m["share_intimate"] == 0.0 and m["share_personal"] == 1.0
+
+
+def test_a_pair_already_within_the_collision_distance_has_time_to_collision_zero_even_with_its_velocity_unknown() -> None:
+    # A row after a pause or a missed tick has no velocity (NaN). Being within the distance
+    # needs none: 0, as DATA.md defines it. Outside it, the course is unknown: NaN.
+    d = np.array([[0.3, 0.0], [0.0, 0.5], [2.0, 0.0], [np.nan, np.nan]])
+    w = np.full((4, 2), np.nan)
+    tau = time_to_collision(d, w, radius=0.5)
+    assert tau[0] == 0.0 and tau[1] == 0.0 and np.isnan(tau[2]) and np.isnan(tau[3]), tau
+    # And so a task that touches only at such a row (its last, after a pause) has min_ttc 0.
+    n, k = 5, 4
+    px, rx = np.zeros(n), np.where(np.arange(n) < k, 3.0, 0.3)
+    m = pair_metrics(px, np.zeros(n), rx, np.zeros(n), _ticks(n), np.arange(n) == k)
+    assert m["min_ttc"] == 0.0 and m["min_distance"] == pytest.approx(0.3)
