@@ -15,8 +15,9 @@ again even if they have a result. MUTATION_NICE sets the nice level (default 15)
 
 The last line of `score` is the share of mutants killed. A timeout counts as killed (the
 mutant made a test hang, which fails the run); a mutant that no test runs counts as
-survived. Survivors listed as equivalent in docs/TESTING.md are counted as such beside
-the share, not taken out of it.
+survived. Survivors listed in docs/TESTING.md, as equivalent or as not equivalent but
+left on purpose (a row that says so), are counted as such beside the share, not taken
+out of it; the rest are printed by name and counted as unexplained.
 """
 
 from __future__ import annotations
@@ -48,6 +49,17 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
 KILLED = {1, 3, 36, 24, -24, 152, 255, 37}  # mutmut's exit codes: killed, timeout, caught by type check
 NOT_RUN = {None, 2, 34}  # not checked, interrupted, skipped
 
+
+
+def _listed(doc: Path) -> tuple[set[str], set[str]]:
+    """The mutant names in docs/TESTING.md (backticked): those given as equivalent, and those
+    in a row that says "not equivalent" (left on purpose, with its reason)."""
+    if not doc.exists():
+        return set(), set()
+    text = doc.read_text()
+    name = re.compile(r"`([\w.ǁ]+__mutmut_\d+)`")
+    left = {m for line in text.splitlines() if line.startswith("|") and "not equivalent" in line for m in name.findall(line)}
+    return set(name.findall(text)) - left, left
 
 def _config(modules: list[str], tests: list[str]) -> str:
     text = (ROOT / "pyproject.toml").read_text()
@@ -140,20 +152,22 @@ def score() -> int:
         print("no mutation results under .mutation/: run `make mutation`", file=sys.stderr)
         return 1
     doc = ROOT / "docs" / "TESTING.md"
-    listed = set(re.findall(r"`([\w.ǁ]+__mutmut_\d+)`", doc.read_text())) if doc.exists() else set()
+    listed, left = _listed(doc)
     for module, c in per_module.items():
         n = c["killed"] + c["survived"]
         if n or c["not run"]:
             share = f"{100 * c['killed'] / n:5.1f} %" if n else "  -  "
             print(f"{module:28s} {c['killed']:5d} of {n:5d} killed ({share})" + (f", {c['not run']} not run yet" if c["not run"] else ""))
-    unexplained = [s for s in survivors if s not in listed]
+    unexplained = [s for s in survivors if s not in listed and s not in left]
+    n_left = sum(1 for s in survivors if s in left)
     for s in unexplained:
         print(f"survived: {s}")
     killed = sum(c["killed"] for c in per_module.values())
     total = killed + len(survivors)
     not_run = sum(c["not run"] for c in per_module.values())
     print(f"mutation score: {100 * killed / total if total else 0:.1f} % killed ({killed} of {total} run; "
-          f"{len(survivors) - len(unexplained)} of the {len(survivors)} survivors listed as equivalent in docs/TESTING.md"
+          f"{len(survivors)} survivors: {len(survivors) - len(unexplained) - n_left} equivalent and {n_left} not equivalent "
+          f"but left, each with its reason in docs/TESTING.md; {len(unexplained)} unexplained"
           + (f"; {not_run} not run yet" if not_run else "") + ")")  # fmt: skip
     return 0
 
