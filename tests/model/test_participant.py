@@ -75,8 +75,8 @@ def test_a_participant_that_does_not_adapt_keeps_its_state() -> None:
     assert set(res.participant_states) == {(-0.8, -0.8)}
 
 
-def _still_person(**cfg: object) -> SimulatedParticipant:
-    return SimulatedParticipant(ParticipantConfig(**cfg), Pose(0.0, 0.0, 0.0), np.random.default_rng(0))
+def _still_person(at: Pose = Pose(0.0, 0.0, 0.0), **cfg: object) -> SimulatedParticipant:
+    return SimulatedParticipant(ParticipantConfig(**cfg), at, np.random.default_rng(0))
 
 
 def test_its_wish_is_the_goal_weighted_for_the_task_plus_fs_control_term_toward_the_robot() -> None:
@@ -252,8 +252,7 @@ def test_its_keys_turn_toward_the_wish_outside_the_deadband_and_walk_unless_far_
 def test_a_new_participant_sees_the_robot_standing_still_until_it_has_seen_it_move() -> None:
     """Before its first task too, the robot's seen velocity starts from zero: a new participant's
     first steps beside a still robot are those of one that has just begun a task (new_task)."""
-    cfg = ParticipantConfig(psi=0.0, perceive_pos_sd=0.0, perceive_yaw_sd_deg=0.0)
-    new, begun = (SimulatedParticipant(cfg, Pose(0.0, 0.0, 0.0), np.random.default_rng(0)) for _ in range(2))
+    new, begun = (_still_person(psi=0.0, perceive_pos_sd=0.0, perceive_yaw_sd_deg=0.0) for _ in range(2))
     begun.new_task()
     robot = Pose(2.0, 0.3, math.pi)  # ahead, within the onset distance: _keep_clear predicts its passing
     for _ in range(3):
@@ -265,14 +264,13 @@ def test_toward_the_object_it_walks_where_its_approach_state_and_the_objects_goa
     """A step in an object task follows want() for the object task: the object's goal weight plus
     K c grad I with c its approach state (here drawn toward the robot beside its path), where its
     running state (wary) would turn it away and the goal alone would not turn it at all."""
-    cfg = ParticipantConfig(
+    person = _still_person(
         psi=0.0, perceive_pos_sd=0.0, perceive_yaw_sd_deg=0.0, social_gain=3.0, goal_weight_object=0.5,
         initial=State(c=-0.8, a=-0.8), approach_state=State(c=0.8, a=0.8),
     )  # fmt: skip
-    person = SimulatedParticipant(cfg, Pose(0.0, 0.0, 0.0), np.random.default_rng(0))
     target, robot = (4.0, 0.0), Pose(1.5, 1.2, -math.pi / 2)
     vx, vy, _ = person.want(target, True, robot)
-    assert math.atan2(vy, vx) > math.radians(cfg.deadband_deg)  # the wish it should act on turns left
+    assert math.atan2(vy, vx) > math.radians(person.cfg.deadband_deg)  # the wish it should act on turns left
     assert person.want(target, False, robot)[1] < 0 < person.want(target, True, robot)[1]
     pose = person.step(target, True, robot, robot, FIELD)
     assert "A" in person.keys and pose.yaw > 0.0
@@ -288,10 +286,9 @@ def test_it_slides_along_the_robot_as_the_servers_two_sub_steps_each_blocked_by_
     would: move_avatar twice over 25 ms with the robot blocking each sub-step (the robot blocks
     at every sub-step, not only once at the end of the tick)."""
     b = PARTICIPANT_BEHAVIOUR.model_copy(update={"min_distance": 0.0})
-    cfg = ParticipantConfig(psi=0.0, social_gain=0.0, perceive_pos_sd=0.0, perceive_yaw_sd_deg=0.0, behaviour=b)
     robot = Pose(0.0, 0.0, 0.0)
     start = Pose(-0.5, -0.02, math.radians(35.0))  # touching the robot's 0.5 m, heading past its side
-    person = SimulatedParticipant(cfg, start, np.random.default_rng(0))
+    person = _still_person(at=start, psi=0.0, social_gain=0.0, perceive_pos_sd=0.0, perceive_yaw_sd_deg=0.0, behaviour=b)
     got = person.step(_toward((start.x, start.y), 35.0), True, robot, robot, FIELD)
     assert person.keys == "W"  # facing its wish: it walks without turning
     server = start
@@ -306,11 +303,10 @@ def test_squeezed_between_a_pole_and_the_robot_it_still_ends_no_nearer_the_robot
     pole's push back must not carry it inside the robot's stop_robot (0.5 m), which the server's
     avatar can never cross: the robot is blocked last, as in the server's `block`."""
     b = PARTICIPANT_BEHAVIOUR.model_copy(update={"min_distance": 0.8})
-    cfg = ParticipantConfig(psi=0.0, social_gain=0.0, perceive_pos_sd=0.0, perceive_yaw_sd_deg=0.0, behaviour=b)
     robot = Pose(6.54, 0.61, 0.0)
     start = Pose(6.74, 0.15, math.radians(39.0))  # 0.30 m from pole 4 at (7, 0), 0.50 m from the robot
     assert FIELD.poles[4] == (7.0, 0.0)
-    person = SimulatedParticipant(cfg, start, np.random.default_rng(0))
+    person = _still_person(at=start, psi=0.0, social_gain=0.0, perceive_pos_sd=0.0, perceive_yaw_sd_deg=0.0, behaviour=b)
     got = person.step(_toward((start.x, start.y), 39.0), True, robot, robot, FIELD)
     assert person.keys == "W"
     assert math.hypot(got.x - robot.x, got.y - robot.y) >= FIELD.stop_robot - 1e-9

@@ -50,7 +50,6 @@ KILLED = {1, 3, 36, 24, -24, 152, 255, 37}  # mutmut's exit codes: killed, timeo
 NOT_RUN = {None, 2, 34}  # not checked, interrupted, skipped
 
 
-
 def _listed(doc: Path) -> tuple[set[str], set[str]]:
     """The mutant names in docs/TESTING.md (backticked): those given as equivalent, and those
     in a row that says "not equivalent" (left on purpose, with its reason)."""
@@ -60,6 +59,7 @@ def _listed(doc: Path) -> tuple[set[str], set[str]]:
     name = re.compile(r"`([\w.ǁ]+__mutmut_\d+)`")
     left = {m for line in text.splitlines() if line.startswith("|") and "not equivalent" in line for m in name.findall(line)}
     return set(name.findall(text)) - left, left
+
 
 def _config(modules: list[str], tests: list[str]) -> str:
     text = (ROOT / "pyproject.toml").read_text()
@@ -158,15 +158,16 @@ def score() -> int:
         if n or c["not run"]:
             share = f"{100 * c['killed'] / n:5.1f} %" if n else "  -  "
             print(f"{module:28s} {c['killed']:5d} of {n:5d} killed ({share})" + (f", {c['not run']} not run yet" if c["not run"] else ""))
-    unexplained = [s for s in survivors if s not in listed and s not in left]
+    n_equivalent = sum(1 for s in survivors if s in listed)
     n_left = sum(1 for s in survivors if s in left)
+    unexplained = [s for s in survivors if s not in listed and s not in left]
     for s in unexplained:
         print(f"survived: {s}")
     killed = sum(c["killed"] for c in per_module.values())
     total = killed + len(survivors)
     not_run = sum(c["not run"] for c in per_module.values())
     print(f"mutation score: {100 * killed / total if total else 0:.1f} % killed ({killed} of {total} run; "
-          f"{len(survivors)} survivors: {len(survivors) - len(unexplained) - n_left} equivalent and {n_left} not equivalent "
+          f"{len(survivors)} survivors: {n_equivalent} equivalent and {n_left} not equivalent "
           f"but left, each with its reason in docs/TESTING.md; {len(unexplained)} unexplained"
           + (f"; {not_run} not run yet" if not_run else "") + ")")  # fmt: skip
     return 0

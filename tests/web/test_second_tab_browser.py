@@ -40,8 +40,6 @@ TIME_LONG_TASKS = """(() => {
     }
   }).observe({ type: "longtask", buffered: true });
 })();"""
-
-
 STALL_MS = 1000  # a page's ordinary long tasks here are 50-500 ms; Chromium's stalls ~5 s
 
 
