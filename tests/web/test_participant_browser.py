@@ -261,10 +261,15 @@ def test_a_trial_in_the_browser(server: ServerProcess, browser: Any, tmp_path: P
     assert len(drawn) > 0.6 * len(rows), (len(drawn), len(rows))
     live_rows = [r for r in drawn if r["drawn_age"] <= 0.1]
     err = np.array([math.hypot(r["drawn_x"] - r["px"], r["drawn_y"] - r["py"]) for r in live_rows])
-    print(f"drawn - logged over {len(err)} rows: p50 {np.median(err):.5f}, p99 {np.quantile(err, 0.99):.4f}, max {err.max():.4f} m")
+    # The frame on screen at the tick's time is `drawn_age` old: the logged pose has walked on
+    # since by at most that times the walking speed (a loaded machine draws a few frames a second).
+    walked = np.array([r["drawn_age"] for r in live_rows]) * FieldConfig().walk_speed  # the server runs the default field
+    beyond = err - walked
+    print(f"drawn - logged over {len(err)} rows: p50 {np.median(err):.5f}, p99 {np.quantile(err, 0.99):.4f}, "
+          f"beyond the frame's age p99 {np.quantile(beyond, 0.99):.4f}, max {err.max():.4f} m")  # fmt: skip
     # Most rows agree exactly; next to key changes the page and the server place a change a
     # few ms apart (the clocks' alignment), which the next tick's state corrects.
-    assert np.median(err) <= 0.001 and np.quantile(err, 0.99) <= 0.05, (np.median(err), np.quantile(err, 0.99))
+    assert np.median(err) <= 0.001 and np.quantile(beyond, 0.99) <= 0.05, (np.median(err), np.quantile(beyond, 0.99))
     # The robot is drawn interpolated, two ticks behind: a few cm while it moves (its reset to
     # home at a task's start is drawn 0.1 s late, a metre off for those rows).
     robot_err = [math.hypot(r["drawn_rx"] - r["rx"], r["drawn_ry"] - r["ry"]) for r in drawn if r["drawn_rx"] is not None]
