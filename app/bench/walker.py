@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from app.live.wire import DRAWN_BATCH, DRAWN_BATCH_S
+
 if TYPE_CHECKING:
     from app.bench.harness import BenchServer
 
@@ -98,6 +100,8 @@ class Walker:
     states: int = 0  # state messages read
     state_bytes: int = 0
     drawn_sent: int = 0  # reports of what the page drew at a tick
+    drawn_out: list[dict[str, Any]] = field(default_factory=list)  # reports waiting to go together, as the page's
+    drawn_out_since: float = 0.0
     clock_answers: int = 0
 
 
@@ -290,8 +294,14 @@ async def _drawn(ws: Any, w: Walker, m: dict[str, Any], robots: list[Any]) -> No
     x, y, yaw = m["pose"]
     face = _wrap(yaw + float(m.get("face") or 0.0))
     robot = robots[0][1]
-    await _send(ws, w, {"type": "drawn", "seg": m["seg"], "tick": m["tick"], "pose": [x, y, yaw, face], "robot": robot, "head": None})
+    now = time.monotonic()
+    if not w.drawn_out:
+        w.drawn_out_since = now
+    w.drawn_out.append({"seg": m["seg"], "tick": m["tick"], "pose": [x, y, yaw, face], "robot": robot, "head": None})
     w.drawn_sent += 1
+    if len(w.drawn_out) >= DRAWN_BATCH or now - w.drawn_out_since >= DRAWN_BATCH_S:
+        out, w.drawn_out = w.drawn_out, []
+        await _send(ws, w, {"type": "drawn", "reports": out})
 
 
 async def walker(w: Walker, ctx: Ctx, ready: asyncio.Event) -> None:

@@ -202,10 +202,11 @@ def _handle(runtime: Runtime, s: LiveSession, m: Any, recv: float) -> None:
         if s.sync.answer(m.server, m.now, recv):
             s.post(s.sync.message())
     elif isinstance(m, DrawnMessage):
-        if not s.drawn(m, runtime.settings.drawn_max_error):
-            log.warning("participant %s: the page reported drawing a pose the kinematics cannot reach (%d so far)", s.pid, s.drawn_bad)
-            if s.drawn_bad >= BAD_REPORTS_CLOSE:
-                raise _BadReports()
+        for report in m.reports:
+            if not s.drawn(report, runtime.settings.drawn_max_error):
+                log.warning("participant %s: the page reported drawing a pose the kinematics cannot reach (%d so far)", s.pid, s.drawn_bad)
+                if s.drawn_bad >= BAD_REPORTS_CLOSE:
+                    raise _BadReports()
     elif isinstance(m, FaceMessage):
         flow.set_face(m.yaw)
     elif isinstance(m, FocusMessage):

@@ -40,7 +40,7 @@ from model.params import DT
 CUES = ("reached", "bumped")
 
 if TYPE_CHECKING:
-    from app.live.wire import DrawnMessage
+    from app.live.wire import DrawnReport
 
 log = logging.getLogger(__name__)
 #: One line per thing an experimenter would want in the server's log (never a token):
@@ -288,7 +288,7 @@ class LiveSession:
             self.pending.popleft()
             self.store.append(row)
 
-    def drawn(self, m: DrawnMessage, max_error: float) -> bool:
+    def drawn(self, m: DrawnReport, max_error: float) -> bool:
         """The page's report of what it drew at tick (seg, tick); False if the kinematics cannot
         explain it (farther than `max_error` from the logged pose, or outside the field)."""
         self.reports = True  # from its first report on, this page's rows wait for the next ones

@@ -80,17 +80,30 @@ class ClockMessage(_Wire):
 _Finite = Annotated[float, Field(ge=-1e6, le=1e6)]
 
 
-class DrawnMessage(_Wire):
+class DrawnReport(_Wire):
     """What the page drew at a tick's time: the participant (x, y, body yaw, face yaw in the
     world), the robot (x, y, yaw) and, in VR, the head (x, y, z, qw, qx, qy, qz)."""
 
-    type: Literal["drawn"]
     seg: int = Field(ge=0, description="the state stream's segment the tick belongs to")
     tick: int = Field(ge=0)
     pose: tuple[_Finite, _Finite, _Finite, _Finite]
     robot: tuple[_Finite, _Finite, _Finite] | None = None
     head: tuple[_Finite, _Finite, _Finite, _Finite, _Finite, _Finite, _Finite] | None = None
     age: float = Field(0.0, ge=0, le=60, description="s since the frame on screen at the tick's time was drawn")
+
+
+#: The page sends its reports together, up to this many ticks' or this long after the first
+#: of them was ready: each message costs the server's loop far more than its contents
+#: (a wake-up, the websocket's parsing, the validation), and the rows wait `drawn_wait` anyway.
+DRAWN_BATCH = 4
+DRAWN_BATCH_S = 0.15
+
+
+class DrawnMessage(_Wire):
+    """The page's reports of what it drew, one per tick, oldest first."""
+
+    type: Literal["drawn"]
+    reports: list[DrawnReport] = Field(min_length=1, max_length=2 * DRAWN_BATCH)
 
 
 class FocusMessage(_Wire):

@@ -16,6 +16,7 @@ import { buildUi, cue, quantile, webglRenderer, setProgress, show } from "/stati
 
 const CONFIG = JSON.parse(document.getElementById("hai-config").textContent);
 const FINAL_CLOSE = new Set(CONFIG.closeFinal);
+const BATCH = CONFIG.drawnBatch; // how the page's reports of what it drew go together (app/live/wire.py)
 const DESC = CONFIG.scene, KIN = DESC.kinematics;
 const DT = 0.05;
 const INTERP = 0.1; // s: the robot is drawn two ticks in the past, between received states
@@ -43,7 +44,7 @@ const state = {
   offset: null, rtt: 0,
   // Own motion: the pose at the last grid point `anchor.t` (page s), what was held then,
   // and the input changes since. `seg` is the server's segment the pose belongs to.
-  seg: -1, running: false, anchor: null, events: [], lastInput: -1e9, drawn: [], reports: [],
+  seg: -1, running: false, anchor: null, events: [], lastInput: -1e9, drawn: [], reports: [], out: [], outSince: 0,
   robots: [], target: null, xr: false, seq: 0, inputLog: [], lastHeld: { keys: "", fwd: 0, turn: 0 },
 };
 window.__hai = state; // read by the tests and `hai bench server`
@@ -148,6 +149,7 @@ function onState(m) {
     state.events = [];
     state.robots = [];
     state.drawn = [];
+    sendReports(); // the last segment's rows still want theirs
     state.reports = [];
   } else if (m.running && m.tick !== null && tPage <= arrived) {
     reconcile(m, tPage); // the server's pose at the tick, and this page's input since
@@ -173,12 +175,22 @@ function flushReports() {
   while (state.reports.length && state.lastFrame >= state.reports[0][1]) {
     const [m, tPage] = state.reports.shift();
     const d = drawnAt(tPage);
-    if (d) sendReport(m, tPage, d);
+    if (d) queueReport(m, d);
   }
+  if (state.out.length && nowS() - state.outSince >= BATCH.s) sendReports();
 }
 
-function sendReport(m, tPage, d) {
-  send({ type: "drawn", seg: m.seg, tick: m.tick, pose: d.pose, robot: d.robot, head: d.head, age: Math.min(60, Math.max(0, d.age)) });
+// Reports go together (a few ticks' worth, or after BATCH.s): each message costs the
+// server more than its contents, and the rows wait for them anyway.
+function queueReport(m, d) {
+  if (!state.out.length) state.outSince = nowS();
+  state.out.push({ seg: m.seg, tick: m.tick, pose: d.pose, robot: d.robot, head: d.head, age: Math.min(60, Math.max(0, d.age)) });
+  if (state.out.length >= BATCH.n) sendReports();
+}
+
+function sendReports() {
+  if (state.out.length) send({ type: "drawn", reports: state.out });
+  state.out = [];
 }
 
 // Frames further apart than this are a stall: the participant saw the frame before it, frozen.

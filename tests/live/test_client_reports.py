@@ -19,7 +19,7 @@ import pytest
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-from app.live.wire import CloseCode
+from app.live.wire import DRAWN_BATCH, CloseCode
 from evidence import until_paused
 from hai_server import ServerProcess
 
@@ -32,9 +32,13 @@ class Page:
     `one_way` (s) puts a network between it and the server: what the server sends reaches
     the page that much later, and what the page sends reaches the server that much later."""
 
-    def __init__(self, server: ServerProcess, path: str, draw: Callable[[dict[str, Any]], list[float]] | None = None, one_way: float = 0.0):
+    def __init__(
+        self, server: ServerProcess, path: str, draw: Callable[[dict[str, Any]], list[float]] | None = None, one_way: float = 0.0, batch: int = 1
+    ):
         self.conn = connect(f"{server.ws_url}{path}/ws", open_timeout=10, close_timeout=2)
         self.draw = draw
+        self.batch = batch  # reports per message, as the page sends them together
+        self.out: list[dict[str, Any]] = []
         self.one_way = one_way
         self.messages: list[dict[str, Any]] = []
         self.close_code: int | None = None
@@ -71,7 +75,10 @@ class Page:
                     else:
                         self._answer_probe(m["server"])
                 elif m["type"] == "state" and self.draw is not None and m["tick"] is not None and m["running"]:
-                    self.send({"type": "drawn", "seg": m["seg"], "tick": m["tick"], "pose": self.draw(m), "robot": m["robot"]})
+                    self.out.append({"seg": m["seg"], "tick": m["tick"], "pose": self.draw(m), "robot": m["robot"]})
+                    if len(self.out) >= self.batch:
+                        out, self.out = self.out, []
+                        self.send({"type": "drawn", "reports": out})
                 self.messages.append(m)
         except ConnectionClosed as e:
             self.close_code = e.rcvd.code if e.rcvd is not None else None
@@ -149,9 +156,10 @@ def test_a_key_that_arrives_late_is_put_where_it_happened(server: ServerProcess,
         page.close()
 
 
-def test_drawn_reports_land_in_the_rows_of_their_ticks(server: ServerProcess) -> None:
-    p = server.add_participant("drawn-1")
-    page = Page(server, p.path, draw=lambda m: [m["pose"][0] + 0.004, m["pose"][1] - 0.002, m["pose"][2], m["pose"][2]])
+@pytest.mark.parametrize("batch", [1, DRAWN_BATCH], ids=["one a message", "batched as the page sends them"])
+def test_drawn_reports_land_in_the_rows_of_their_ticks(server: ServerProcess, batch: int) -> None:
+    p = server.add_participant(f"drawn-{batch}")
+    page = Page(server, p.path, draw=lambda m: [m["pose"][0] + 0.004, m["pose"][1] - 0.002, m["pose"][2], m["pose"][2]], batch=batch)
     try:
         page.running()
         page.send({"type": "keys", "keys": "WA", "t": page.now_ms(), "now": page.now_ms()})

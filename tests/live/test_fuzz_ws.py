@@ -90,11 +90,19 @@ VALID = {
     "drawn": st.fixed_dictionaries(
         {
             "type": st.just("drawn"),
-            "seg": st.integers(0, 10**6),
-            "tick": st.integers(0, 10**6),
-            "pose": st.tuples(*[st.floats(-10, 10)] * 4).map(list),
-            "robot": st.one_of(st.none(), st.tuples(*[st.floats(-10, 10)] * 3).map(list)),
-            "head": st.one_of(st.none(), st.tuples(*[st.floats(-1, 1)] * 7).map(list)),
+            "reports": st.lists(
+                st.fixed_dictionaries(
+                    {
+                        "seg": st.integers(0, 10**6),
+                        "tick": st.integers(0, 10**6),
+                        "pose": st.tuples(*[st.floats(-10, 10)] * 4).map(list),
+                        "robot": st.one_of(st.none(), st.tuples(*[st.floats(-10, 10)] * 3).map(list)),
+                        "head": st.one_of(st.none(), st.tuples(*[st.floats(-1, 1)] * 7).map(list)),
+                    }
+                ),
+                min_size=1,
+                max_size=8,
+            ),
         }
     ),
 }
