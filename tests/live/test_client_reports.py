@@ -33,7 +33,12 @@ class Page:
     the page that much later, and what the page sends reaches the server that much later."""
 
     def __init__(
-        self, server: ServerProcess, path: str, draw: Callable[[dict[str, Any]], list[float]] | None = None, one_way: float = 0.0, batch: int = 1
+        self,
+        server: ServerProcess,
+        path: str,
+        draw: Callable[[dict[str, Any]], list[float]] | None = None,
+        one_way: float = 0.0,
+        batch: int = 1,
     ):
         self.conn = connect(f"{server.ws_url}{path}/ws", open_timeout=10, close_timeout=2)
         self.draw = draw

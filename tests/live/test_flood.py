@@ -80,7 +80,9 @@ def test_a_flood_of_drawn_reports_is_closed_and_the_others_miss_no_tick(start_se
     flooder = server.add_participant("dflood-x", "--no-familiarization", "--no-practice", "--conditions", "psi=0.005")
     before = _missed(server, walkers)
     conn = connect(f"{server.ws_url}{flooder.path}/ws", open_timeout=5)
-    report = json.dumps({"type": "drawn", "reports": [{"seg": 0, "tick": 0, "pose": [0.0, 0.0, 0.0, 0.0], "robot": [0.0, 0.0, 0.0], "head": None}]})
+    report = json.dumps(
+        {"type": "drawn", "reports": [{"seg": 0, "tick": 0, "pose": [0.0, 0.0, 0.0, 0.0], "robot": [0.0, 0.0, 0.0], "head": None}]}
+    )
     t0 = time.monotonic()
     closed = False
     try:

@@ -265,8 +265,10 @@ def test_a_trial_in_the_browser(server: ServerProcess, browser: Any, tmp_path: P
     # since by at most that times the walking speed (a loaded machine draws a few frames a second).
     walked = np.array([r["drawn_age"] for r in live_rows]) * FieldConfig().walk_speed  # the server runs the default field
     beyond = err - walked
-    print(f"drawn - logged over {len(err)} rows: p50 {np.median(err):.5f}, p99 {np.quantile(err, 0.99):.4f}, "
-          f"beyond the frame's age p99 {np.quantile(beyond, 0.99):.4f}, max {err.max():.4f} m")  # fmt: skip
+    print(
+        f"drawn - logged over {len(err)} rows: p50 {np.median(err):.5f}, p99 {np.quantile(err, 0.99):.4f}, "
+        f"beyond the frame's age p99 {np.quantile(beyond, 0.99):.4f}, max {err.max():.4f} m"
+    )
     # Most rows agree exactly; next to key changes the page and the server place a change a
     # few ms apart (the clocks' alignment), which the next tick's state corrects.
     assert np.median(err) <= 0.001 and np.quantile(beyond, 0.99) <= 0.05, (np.median(err), np.quantile(beyond, 0.99))
