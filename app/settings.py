@@ -81,7 +81,9 @@ class Settings(BaseSettings):
     practice_walks: int = Field(4, ge=1, le=50)
     questionnaire_file: Path = DEFAULT_QUESTIONNAIRE
 
-    event_loop: Literal["asyncio", "uvloop"] = Field("asyncio", description="uvicorn's event loop implementation")
+    event_loop: Literal["asyncio", "uvloop"] = Field(
+        "uvloop", description="uvicorn's event loop: uvloop's sockets take about a quarter less CPU per participant (hai bench load --views)"
+    )
     commit_interval: float = Field(0.25, gt=0.0, le=0.5, description="s between sample commits (crash loss window)")
     storage_max_rows: int = Field(200_000, ge=1000, description="sample rows held in memory while the storage fails (~0.7 KB each: 140 MB)")
     storage_pause_after: float = Field(
