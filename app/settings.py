@@ -82,7 +82,8 @@ class Settings(BaseSettings):
     questionnaire_file: Path = DEFAULT_QUESTIONNAIRE
 
     event_loop: Literal["asyncio", "uvloop"] = Field(
-        "uvloop", description="uvicorn's event loop: uvloop's sockets take about a quarter less CPU per participant (hai bench load --views)"
+        "uvloop",
+        description="uvicorn's event loop: uvloop's sockets take about a quarter less CPU per participant (hai bench load --views)",
     )
     commit_interval: float = Field(0.25, gt=0.0, le=0.5, description="s between sample commits (crash loss window)")
     storage_max_rows: int = Field(200_000, ge=1000, description="sample rows held in memory while the storage fails (~0.7 KB each: 140 MB)")
@@ -169,7 +170,11 @@ class Settings(BaseSettings):
         description="s a loaded participant with no page open and nothing running stays in memory (then reloaded from the store on return)",
     )
     drawn_wait: float = Field(
-        0.4, ge=0.0, le=2.0, description="s a tick's row waits for the page's report of what it drew (0: rows go without it)"
+        0.6,
+        ge=0.0,
+        le=2.0,
+        description="s a tick's row waits for the page's report of what it drew (0: rows go without it); "
+        "the page sends its reports every 0.1 s, a loaded browser draws a frame every 0.1 s",
     )
     drawn_max_error: float = Field(
         2.0, gt=0.0, le=20.0, description="m: a drawn pose farther than this from the logged one is impossible (the page is closed after 5)"

@@ -94,7 +94,7 @@ class LiveSession:
     # The stream's segment: a new one whenever the flow (not the input) sets the pose (a
     # new step, a start or resume), so the page knows to take the server's pose.
     seg: int = 0
-    drawn_wait: float = 0.4
+    drawn_wait: float = 0.6
     pending: deque[tuple[tuple[int, int], tuple[Any, ...], float]] = dc_field(default_factory=deque)  # (seg, tick), row, held until
     reports: bool = False  # this page reports what it drew (its rows wait for the report)
     drawn_rows: int = 0  # rows that went out with the page's report

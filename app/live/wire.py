@@ -96,7 +96,7 @@ class DrawnReport(_Wire):
 #: of them was ready: each message costs the server's loop far more than its contents
 #: (a wake-up, the websocket's parsing, the validation), and the rows wait `drawn_wait` anyway.
 DRAWN_BATCH = 4
-DRAWN_BATCH_S = 0.15
+DRAWN_BATCH_S = 0.1
 
 
 class DrawnMessage(_Wire):

@@ -26,6 +26,7 @@ the websocket ends.
 from __future__ import annotations
 
 import asyncio
+import time
 from typing import Any
 
 from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
@@ -78,7 +79,7 @@ class GuardedWebSocketProtocol(WebSocketsSansIOProtocol):
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        now = self.loop.time()
+        now = time.monotonic()  # not loop.time(): uvloop's is the start of the loop's turn, stale by a long parse
         self._frames = Budget(WsLimits.frames_per_s, WsLimits.frame_burst, now)
         self._bytes = Budget(WsLimits.bytes_per_s, WsLimits.byte_burst, now)
         self._pending = bytearray()
@@ -153,7 +154,7 @@ class GuardedWebSocketProtocol(WebSocketsSansIOProtocol):
             super().data_received(chunk)
             if not self.handshake_complete and not self.handshake_initiated:
                 continue  # the handshake request is the HTTP side's to bound
-            now = self.loop.time()
+            now = time.monotonic()
             self.frames_seen += self._counted
             self._frames.spend(self._counted, now)
             self._bytes.spend(len(chunk), now)

@@ -55,7 +55,8 @@ def test_a_key_socket_flood_is_closed_and_the_others_miss_no_tick(start_server) 
     # server then closes its socket with the flood still unread in its receive buffer, so
     # the kernel may answer with a reset, which can discard the frame before the client
     # reads it: the code is 4004 or absent; what must hold is that the server closed it.
-    assert code in (4004, None), (sent, took, code)
+    # The frame budget below the app (app/web/wsguard.py) may close it first: 1008.
+    assert code in (4004, 1008, None), (sent, took, code)
     assert 0.9 <= took < 4.0, took
     mid = _missed(server, walkers)
     # Reconnecting at once, 300 times: rate-limited per token (HTTP 403 before the lookup).

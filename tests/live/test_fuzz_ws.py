@@ -41,6 +41,7 @@ from websockets.exceptions import ConnectionClosed
 
 from app.live.wire import (
     CLIENT_MESSAGE,
+    DRAWN_BATCH,
     ClockMessage,
     DrawnMessage,
     FaceMessage,
@@ -196,8 +197,10 @@ def _assert_sane(m: Any) -> None:
     elif isinstance(m, ClockMessage):
         assert math.isfinite(m.server) and math.isfinite(m.now) and m.server >= 0 and m.now >= 0, m
     elif isinstance(m, DrawnMessage):
-        values = [*m.pose, *(m.robot or ()), *(m.head or ())]
-        assert all(math.isfinite(v) and abs(v) <= 1e6 for v in values) and m.tick >= 0 and m.seg >= 0, m
+        assert 1 <= len(m.reports) <= 2 * DRAWN_BATCH, m
+        for r in m.reports:
+            values = [*r.pose, *(r.robot or ()), *(r.head or ())]
+            assert all(math.isfinite(v) and abs(v) <= 1e6 for v in values) and r.tick >= 0 and r.seg >= 0, m
     else:
         assert isinstance(m, StartMessage), m
 

@@ -271,7 +271,7 @@ def test_a_trial_in_the_browser(server: ServerProcess, browser: Any, tmp_path: P
     )
     # Most rows agree exactly; next to key changes the page and the server place a change a
     # few ms apart (the clocks' alignment), which the next tick's state corrects.
-    assert np.median(err) <= 0.001 and np.quantile(beyond, 0.99) <= 0.05, (np.median(err), np.quantile(beyond, 0.99))
+    assert np.median(beyond) <= 0.001 and np.quantile(beyond, 0.99) <= 0.05, (np.median(beyond), np.quantile(beyond, 0.99))
     # The robot is drawn interpolated, two ticks behind: a few cm while it moves (its reset to
     # home at a task's start is drawn 0.1 s late, a metre off for those rows).
     robot_err = [math.hypot(r["drawn_rx"] - r["rx"], r["drawn_ry"] - r["ry"]) for r in drawn if r["drawn_rx"] is not None]
