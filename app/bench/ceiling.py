@@ -2,7 +2,7 @@
 
 Each step is a full `hai bench load` run on a fresh server (one process: one asyncio loop
 carries every participant's ticks, so what it holds is what one core holds; its writer
-and timer threads add a little beside). A step holds when its tick lateness p99 is
+thread adds a little beside). A step holds when its tick lateness p99 is
 within the 5 ms budget, no row is lost and at most 0.1 % of the periods were missed. The
 ceiling is the largest step that holds (the first that does not is where it breaks).
 Beside it, the server's CPU time per tick it ran (``cpu_ms_per_tick``, from the least

@@ -1,11 +1,9 @@
-"""Keeping time on the event loop: a precise timer, tick slots, and a rate limiter."""
+"""Keeping time on the event loop: waiting for a deadline, tick slots, and a rate limiter."""
 
 from __future__ import annotations
 
 import asyncio
-import heapq
 import math
-import threading
 import time
 from collections.abc import Iterable
 
@@ -14,59 +12,23 @@ from model.params import DT
 SLOTS = 50  # 1 ms slots of the 50 ms period: 5 ms slots (10) saved 14 % CPU at 100 participants but made tick lateness p99 14 ms
 
 
-class PreciseTimer:
-    """Wakes coroutines at monotonic deadlines with sub-millisecond precision.
+#: The shortest wait handed to the loop's timer: uvloop's timers count whole milliseconds from
+#: the start of the loop's turn, so they can fire up to a millisecond early, and a shorter
+#: wait would fire at once and spin the loop until the deadline.
+MIN_WAIT_S = 0.001
 
-    asyncio's own timers wait in epoll, whose timeout is whole milliseconds rounded up:
-    every tick would start 0-1 ms late by construction. One thread sleeps until the
-    earliest deadline (the OS sleeps to the microsecond) and hands the wake-up to the
-    loop, which its self-pipe delivers at once.
+
+async def sleep_until(deadline: float) -> None:
+    """Until the monotonic clock reaches `deadline`, never before it.
+
+    The loop's own timer: a thread of our own that slept to the microsecond and woke the
+    loop through its self-pipe kept ticks 0.1 ms closer to their deadlines, and cost a
+    fifth of the server's CPU per participant at 25 participants (a thread switch, the
+    GIL and a pipe write per wake-up; `hai bench load --views`). A wake-up that comes
+    early (uvloop's timers, see MIN_WAIT_S) waits again for the rest.
     """
-
-    def __init__(self) -> None:
-        self._heap: list[tuple[float, int, asyncio.AbstractEventLoop, asyncio.Future[None]]] = []
-        self._cond = threading.Condition()
-        self._seq = 0
-        self._thread = threading.Thread(target=self._run, name="hai-timer", daemon=True)
-        self._thread.start()
-
-    async def sleep_until(self, deadline: float) -> None:
-        loop = asyncio.get_running_loop()
-        fut: asyncio.Future[None] = loop.create_future()
-        with self._cond:
-            self._seq += 1
-            heapq.heappush(self._heap, (deadline, self._seq, loop, fut))
-            if self._heap[0][1] == self._seq:
-                self._cond.notify()
-        await fut
-
-    def _run(self) -> None:
-        while True:
-            with self._cond:
-                while not self._heap or self._heap[0][0] > time.monotonic():
-                    self._cond.wait(self._heap[0][0] - time.monotonic() if self._heap else None)
-                now = time.monotonic()
-                due: dict[asyncio.AbstractEventLoop, list[asyncio.Future[None]]] = {}
-                while self._heap and self._heap[0][0] <= now:
-                    _, _, loop, fut = heapq.heappop(self._heap)
-                    due.setdefault(loop, []).append(fut)
-            # Outside the lock, and one hand-over per loop for every deadline that is due:
-            # a coroutine adding its next deadline must not wait for this thread to get
-            # the GIL back, and each hand-over costs the loop a self-pipe wake-up.
-            for loop, futs in due.items():
-                try:
-                    loop.call_soon_threadsafe(_wake, futs)
-                except RuntimeError:  # the loop has closed
-                    pass
-
-
-def _wake(futs: list[asyncio.Future[None]]) -> None:
-    for fut in futs:
-        if not fut.done():
-            fut.set_result(None)
-
-
-TIMER = PreciseTimer()
+    while (left := deadline - time.monotonic()) > 0:
+        await asyncio.sleep(max(left, MIN_WAIT_S))
 
 
 def free_slot(now: float, running_starts: Iterable[float]) -> float:

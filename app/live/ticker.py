@@ -12,7 +12,7 @@ import logging
 import time
 from dataclasses import dataclass, field
 
-from app.live.clock import TIMER
+from app.live.clock import sleep_until
 from app.live.rings import TICK_LATE_BOUNDS_MS, CountingRing
 from app.live.session import LiveSession
 from model.params import DT
@@ -40,7 +40,7 @@ async def run_ticker(s: LiveSession, t0: float, stats: TickStats) -> None:
         while True:
             deadline = t0 + k * DT
             if deadline > time.monotonic():
-                await TIMER.sleep_until(deadline)
+                await sleep_until(deadline)
             now = time.monotonic()
             if not s.lease_valid():
                 log.error("participant %s: this server's lease is stale; pausing, the pause row held back", s.pid)
