@@ -88,6 +88,8 @@ def run_steps(counts: list[int], minutes: float, *, json_out: bool, warmup: floa
                     "periods",
                     "lost_rows",
                     "server_cpu_cores",
+                    "server_loop_waited_for_cpu_pct",
+                    "cpu_pct_of_core_per_participant",
                     "cpu_ms_per_tick",
                     "rss_mb_end",
                     "load_avg_1m",
@@ -100,11 +102,13 @@ def run_steps(counts: list[int], minutes: float, *, json_out: bool, warmup: floa
     }
     out = sys.stderr if json_out else sys.stdout
     print(
-        f"{'N':>5} {'late p99 ms':>12} {'missed':>8} {'lost':>5} {'CPU cores':>10} {'%core/p':>8} {'MiB/p':>7} {'load':>6}  holds", file=out
+        f"{'N':>5} {'late p99 ms':>12} {'missed':>8} {'lost':>5} {'CPU cores':>10} {'%core/p':>8} {'waited %':>9} {'MiB/p':>7} {'load':>6}  holds",
+        file=out,
     )
     for s in steps:
         print(f"{s['step']:>5} {s['tick_late_ms_p99'] or float('nan'):>12.2f} {s['missed_ticks']:>8} {s['lost_rows']:>5} "
-              f"{s['server_cpu_cores']:>10.3f} {s['cpu_pct_of_core_per_participant']:>8.2f} {s['rss_mb_per_participant']:>7.2f} "
+              f"{s['server_cpu_cores']:>10.3f} {s['cpu_pct_of_core_per_participant']:>8.2f} {s['server_loop_waited_for_cpu_pct']:>9.1f} "
+              f"{s['rss_mb_per_participant']:>7.2f} "
               f"{s['load_avg_1m']:>6.2f}  {'yes' if s['holds'] else 'no: ' + s['why_not']}", file=out)  # fmt: skip
     print(
         f"ceiling: {ceiling['participants_within_budget']} participants within p99 <= {BUDGET_P99_MS:g} ms"

@@ -77,6 +77,12 @@ def rss_mb(pid: int) -> float:
     raise RuntimeError(f"no VmRSS for process {pid}")
 
 
+def runqueue_wait_s(pid: int) -> float:
+    """Seconds the process's main thread (the loop) was ready to run but waited for a CPU
+    (/proc/PID/schedstat): on a shared machine, what the others took from its ticks."""
+    return int(Path(f"/proc/{pid}/task/{pid}/schedstat").read_text().split()[1]) / 1e9
+
+
 def cpu_seconds(pid: int) -> float:
     """User + system CPU time of a process and its threads so far (/proc/PID/stat), seconds."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
@@ -118,6 +124,7 @@ async def _drive(srv: BenchServer, n: int, minutes: float, warmup: float, log: A
             await asyncio.to_thread(srv.reset)
             rss_start = rss_mb(srv.proc.pid)
             cpu_start, t_cpu = cpu_seconds(srv.proc.pid), time.monotonic()
+            wait_start = runqueue_wait_s(srv.proc.pid)
             print(
                 f"  warmed up: {st['running']} phases running, server RSS {rss_start:.1f} MiB; measuring for {minutes:g} min",
                 file=log,
@@ -140,6 +147,7 @@ async def _drive(srv: BenchServer, n: int, minutes: float, warmup: float, log: A
                     )
             rss_end = rss_mb(srv.proc.pid)
             cpu_share = (cpu_seconds(srv.proc.pid) - cpu_start) / (time.monotonic() - t_cpu)
+            waited_share = (runqueue_wait_s(srv.proc.pid) - wait_start) / (time.monotonic() - t_cpu)
             st_run = await asyncio.to_thread(srv.stats)
             running_at_end = st_run["running"]
         finally:
@@ -167,6 +175,7 @@ async def _drive(srv: BenchServer, n: int, minutes: float, warmup: float, log: A
         rss_start=rss_start,
         rss_end=rss_end,
         cpu_share=cpu_share,
+        waited_share=waited_share,
         rss_series=series,
         stats_run=st_run,
         stats_idle=st_idle,
@@ -310,6 +319,9 @@ def run_load(
         "participants": participants,
         "minutes": minutes,
         "server_cpu_cores": round(got["cpu_share"], 3),
+        # The loop ready to run but without a CPU (other processes: on this machine, the
+        # simulated pages themselves): tick lateness beyond the server's own doing.
+        "server_loop_waited_for_cpu_pct": round(100 * got["waited_share"], 2),
         "cpu_pct_of_core_per_participant": round(100 * got["cpu_share"] / participants, 3),
         # The same for every tick run (20 a second each): a starved server runs fewer ticks, not
         # cheaper ones, and the figure above then flatters it.
@@ -378,6 +390,7 @@ def _print_table(r: dict[str, Any], series: list[tuple[float, float]], out: Any)
          f"<= +{TARGETS['rss_growth_pct']:g} %", ok(r["rss_growth_pct"] <= TARGETS["rss_growth_pct"])),
         ("missed ticks", f"{r['missed_ticks']} of {r['ticks'] + r['missed_ticks']}", "", ""),
         ("server CPU", f"{r['server_cpu_cores']:.3f} cores ({r['cpu_pct_of_core_per_participant']:.2f} % of a core per participant)", "", ""),
+        ("server loop waiting for a CPU", f"{r['server_loop_waited_for_cpu_pct']:.1f} % of the time (other processes ran)", "", ""),
         ("memory per participant", f"{r['rss_mb_per_participant']:.2f} MiB (idle server {r['rss_mb_idle']:.1f} MiB)", "", ""),
         ("tick lateness p50 / max", f"{r['tick_late_ms_p50']} / {r['tick_late_ms_max']} ms", "", ""),
         ("rows in the file", f"{r['rows']} (writer committed {r['writer_rows']}, errors {r['writer_errors']}; "

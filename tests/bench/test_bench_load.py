@@ -45,6 +45,7 @@ def test_bench_load_in_steps_loses_no_row_and_prints_one_line_per_step_and_the_c
         assert out["drawn_sent"] == 0 and out["clock_answers"] == 0 and out["rows_with_drawn"] == 0, out
         for k in ("tick_late_ms_p99", "rss_mb_start", "rss_mb_end", "rss_growth_pct"):
             assert isinstance(out[k], (int, float)), (k, out[k])
+        assert 0 <= out["server_loop_waited_for_cpu_pct"] <= 100, out
         assert out["server_cpu_cores"] > 0 and out["rss_mb_per_participant"] is not None and out["cpu_ms_per_tick"] > 0
         assert isinstance(out["holds"], bool) and (out["holds"] or out["why_not"])
     ceiling = lines[-1]
@@ -73,4 +74,6 @@ def test_bench_load_with_views_answers_every_state_with_a_drawn_report_that_land
     assert out["drawn_refused"] == 0 and out["error_replies"] == 0 and out["malformed_messages"] == 0, out
     # The reports reach the file: most rows carry what the page drew (a row waits for its report).
     assert out["rows"] > 0 and out["rows_with_drawn"] >= 0.9 * out["rows"], out
+    # ... a few ticks to a message, as the page sends them: fewer messages than reports in all.
+    assert out["messages_sent"] < out["drawn_sent"], out
     assert "server CPU per participant with views" in r.stderr
