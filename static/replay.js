@@ -182,11 +182,12 @@
     requestAnimationFrame(frame);
   }
   function setPlaying(on) {
-    if (!on && state.playing) { const i = clockIndex(); if (i !== state.index) show(i); state.playStopped = performance.now(); }
-    if (on) state.playStarted = performance.now();
+    // The stop and start times are the clock's own, taken before drawing (a slow page's
+    // drawing would otherwise count as time played).
+    if (!on && state.playing) { const i = clockIndex(); state.playStopped = performance.now(); if (i !== state.index) show(i); }
     state.playing = on; play.textContent = on ? "Pause" : "Play";
     document.dispatchEvent(new CustomEvent("hai-replay-playing", { detail: on }));
-    if (on) { if (state.index >= n - 1) show(0); rebase(); requestAnimationFrame(frame); }
+    if (on) { if (state.index >= n - 1) show(0); rebase(); state.playStarted = t0; requestAnimationFrame(frame); }
   }
   function setSpeed(v) {
     if (state.playing) { show(clockIndex()); rebase(); }

@@ -83,8 +83,13 @@ def check_replay_page(page: Any, screenshot: str | None = None) -> dict[str, Any
     return {"n": n, "played": played}
 
 
-def pixels(page: Any, selector: str) -> np.ndarray:
-    return np.asarray(Image.open(io.BytesIO(page.locator(selector).screenshot())).convert("RGB"), dtype=np.int16)
+def pixels(page: Any, selector: str, timeout_ms: float = 60_000) -> np.ndarray:
+    """The element's pixels, cut from a screenshot of the page: an element screenshot first
+    waits for the element to keep its box over two animation frames, which a page drawing a
+    frame a second (load 16) did not do within Playwright's 30 s."""
+    box = page.locator(selector).bounding_box(timeout=timeout_ms)
+    png = page.screenshot(clip=box, timeout=timeout_ms)
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.int16)
 
 
 def settled(page: Any, selector: str, timeout: float = 90.0) -> np.ndarray:
