@@ -25,7 +25,7 @@ ALLOWED = {
     "app.replay": {"app.live"},
     "app.web": {"app.flow", "app.store", "app.live", "app.replay"},
     "app.cli": {"app.flow", "app.store", "app.web", "app.bench", "app.replay"},
-    "app.bench": {"app.store", "app.chromium"},
+    "app.bench": {"app.store", "app.chromium", "app.live"},  # app.live: the wire protocol the simulated pages speak
 }
 # app.i18n: the participant texts (data only); app.text: the free-text rule; app.questionnaire_schema: records app.schemas re-exports;
 # app.scene: the drawn field and the kinematics (data only)
