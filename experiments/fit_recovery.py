@@ -65,12 +65,16 @@ def recovery(seeds: tuple[int, ...] = MEASURE_SEEDS, population: PopulationConfi
     t0 = time.perf_counter()
     tables, pooled, all_fits, seconds = [], [], {}, {}
     key = population.model_dump(mode="json")
+    temperature = FitSettings().temperature
     for seed in seeds:
         path = Path(cache) / f"seed-{seed:04d}.json" if cache is not None else None
         if path is not None and path.exists():
             kept = json.loads(path.read_text(encoding="utf-8"))
             if kept["population"] != key:
                 raise ValueError(f"{path} was fitted with another population; use another cache folder")
+            if kept.get("temperature") != temperature:  # a fit with another T is another fit: its intervals differ
+                raise ValueError(f"{path} was fitted with temperature {kept.get('temperature')}, not this fit's {temperature}; "
+                                 "remove it or use another cache folder")  # fmt: skip
             fits, pool, secs = pd.DataFrame(kept["trials"]), pd.DataFrame(kept["pooled"]), kept["seconds"]
         else:
             fits, pool, by_trial, secs = _one_seed(seed, population, workers, progress)
@@ -78,7 +82,7 @@ def recovery(seeds: tuple[int, ...] = MEASURE_SEEDS, population: PopulationConfi
             if path is not None:
                 path.parent.mkdir(parents=True, exist_ok=True)
                 tmp = path.with_suffix(".tmp")
-                tmp.write_text(json.dumps({"seed": seed, "population": key, "seconds": round(secs, 1), "loadavg": list(os.getloadavg()),
+                tmp.write_text(json.dumps({"seed": seed, "population": key, "temperature": temperature, "seconds": round(secs, 1), "loadavg": list(os.getloadavg()),
                                            "trials": json.loads(fits.to_json(orient="records")), "pooled": json.loads(pool.to_json(orient="records"))}) + "\n", encoding="utf-8")  # fmt: skip
                 os.replace(tmp, path)
         tables.append(fits)

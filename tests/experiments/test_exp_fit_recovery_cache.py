@@ -8,10 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from experiments.fit import FitSettings
 from experiments.fit_recovery import POOLED_COLUMNS, RECOVERY_POPULATION, recovery
 
 
-def _seed_file(cache: Path, seed: int, rng: np.random.Generator, population: dict) -> None:
+def _seed_file(cache: Path, seed: int, rng: np.random.Generator, population: dict, temperature: float | None = None) -> None:
     n = 30
     psi_true, c0_true = rng.uniform(-0.05, 0.0, n), rng.uniform(-0.9, 0.9, n)
     psi, c0 = psi_true + rng.normal(0, 0.005, n), c0_true + rng.normal(0, 0.2, n)
@@ -22,7 +23,16 @@ def _seed_file(cache: Path, seed: int, rng: np.random.Generator, population: dic
               for k in range(n)]  # fmt: skip
     cache.mkdir(exist_ok=True)
     (cache / f"seed-{seed:04d}.json").write_text(
-        json.dumps({"seed": seed, "population": population, "seconds": 1.0, "trials": trials, "pooled": pooled})
+        json.dumps(
+            {
+                "seed": seed,
+                "population": population,
+                "temperature": FitSettings().temperature if temperature is None else temperature,
+                "seconds": 1.0,
+                "trials": trials,
+                "pooled": pooled,
+            }
+        )
     )
 
 
@@ -46,4 +56,11 @@ def test_a_cache_of_another_population_is_refused(tmp_path: Path) -> None:
     other = RECOVERY_POPULATION.model_copy(update={"psi": RECOVERY_POPULATION.psi.model_copy(update={"mean": -0.01})})
     _seed_file(tmp_path, 7, np.random.default_rng(1), other.model_dump(mode="json"))
     with pytest.raises(ValueError, match="another population"):
+        recovery((7,), cache=tmp_path)
+
+
+def test_a_cache_fitted_with_another_temperature_is_refused(tmp_path: Path) -> None:
+    key = RECOVERY_POPULATION.model_dump(mode="json")
+    _seed_file(tmp_path, 7, np.random.default_rng(1), key, temperature=FitSettings().temperature * 2)
+    with pytest.raises(ValueError, match="temperature"):
         recovery((7,), cache=tmp_path)

@@ -63,3 +63,33 @@ def test_the_state_recursion_is_the_participants_g(one_trial_export: Path) -> No
             k += 1
     assert c == pytest.approx(np.array(want), abs=1e-12) and k == len(c) > 50
     assert ts.relax is not None and ts.relax.any()  # the default participant lost the robot from its view at times
+
+
+def test_a_fit_retempered_equals_the_fit_at_that_temperature(one_trial_export: Path) -> None:
+    """The temperature rule (experiments/fit_diagnose.py --temperatures) re-tempers kept fits
+    instead of fitting again at every T: the same posterior as a fit at that T."""
+    from experiments.fit import FitSettings, fit_trial
+    from experiments.fit_diagnose import retemper
+
+    s = pd.read_csv(one_trial_export / "samples.csv")
+    rows = s[(s["participant_id"] == "sim-001") & (s["phase"] == "trial")].sort_values("tick")
+    base = FitSettings()
+    again = fit_trial(rows, FitSettings(temperature=base.temperature * 3))
+    first = fit_trial(rows, base)
+    moved = retemper(first, base, base.temperature * 3)
+    assert moved.posterior == pytest.approx(again.posterior, abs=1e-12)
+    got, want = (
+        (moved.psi, moved.psi_lo, moved.psi_hi, moved.c0_lo, moved.c0_hi),
+        (again.psi, again.psi_lo, again.psi_hi, again.c0_lo, again.c0_hi),
+    )
+    assert got == pytest.approx(want, abs=1e-12)
+    assert moved.c0_hi - moved.c0_lo < first.c0_hi - first.c0_lo  # a higher T narrows: the two fits differ
+
+
+def test_the_temperature_rule_takes_the_coverage_nearest_nominal() -> None:
+    from experiments.fit_diagnose import choose
+
+    scan = [{"temperature": t, "coverage90_c0": c} for t, c in [(0.1, 0.944), (0.15, 0.907), (0.16, 0.889), (0.2, 0.852)]]
+    assert choose(scan) == 0.15
+    tied = [{"temperature": t, "coverage90_c0": c} for t, c in [(0.1, 0.926), (0.16, 0.889), (0.17, 0.889)]]
+    assert choose(tied) == 0.17  # 0.889 is nearer 0.90 than 0.926; of the tied, the narrower intervals
