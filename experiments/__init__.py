@@ -1,8 +1,6 @@
-"""Data format (docs/DATA.md) and analysis (docs/DATA.md) of the platform.
+"""The data format, the simulations, the analysis and the fits of the platform; imports only ``model``.
 
-``experiments`` owns the export format: ``schema`` (columns, conditions, meta.json),
-``export`` (the one writer and reader), ``tasks`` (tasks.csv from samples.csv) and
-``measures`` (a_void, path length, per-trial means). The analysis is ``stats``,
-``bayes``, ``figures``, ``report`` and ``analyze``, driven by ``hai analyze``
-(``cli_analyze``). Imports numpy/pandas/scipy/statsmodels/pymc only, never ``app``.
+``data`` (the export format, docs/DATA.md) is the bottom; ``analysis`` reads it (``hai analyze``);
+``simulation`` writes it headless and analyses it over seeds (``hai simulate``); ``fitting`` fits the
+participant model to it (``hai fit``, docs/FIT.md). Each imports only those before it.
 """

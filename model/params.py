@@ -158,7 +158,7 @@ class PopulationConfig(_Frozen):
 
     Centres come from the literature or are judgment calls (docs/MODEL.md); the spreads
     of the clearance, the social gain and the deadband are calibrated on the still robot
-    and the RW condition only (experiments/calibrate.py).
+    and the RW condition only (experiments/simulation/calibrate.py).
     """
 
     psi: Spread = Spread(mean=-0.01, sd=0.003, low=-0.05, high=0.0)

@@ -70,7 +70,7 @@ class SimulatedParticipant:
         self._side = 0.0  # the side it passes the robot on: +1 left, -1 right, 0 not chosen
         self._pole_task = False
         #: per tick it updated its h, (me, robot before, robot after) true and as seen: the
-        #: perception check (experiments/perception.py) reads it; None records nothing.
+        #: perception check (experiments/simulation/perception.py) reads it; None records nothing.
         self.observations: list[tuple[Pose, Pose, Pose, Pose, Pose]] | None = None
         #: per tick with a robot, (me, where it looks, robot before, robot after, object task),
         #: and None at each task start: what its perception was given, so that the perception

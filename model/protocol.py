@@ -26,7 +26,7 @@ TRIAL_OBJECTS = 2
 # Over every 4 participants each condition is in each of positions 1-3 once and left
 # out once; in the full rows every ordered pair of neighbours occurs exactly once.
 # Participant k (the k-th one created with the rotation) gets the first three of row k mod 4.
-# The server (app/flow/plan.py) and the simulated design (experiments/design.py) share it.
+# The server (app/flow/plan.py) and the simulated design (experiments/simulation/design.py) share it.
 ROTATION: tuple[tuple[int, int, int, int], ...] = ((0, 1, 3, 2), (1, 2, 0, 3), (2, 3, 1, 0), (3, 0, 2, 1))
 
 

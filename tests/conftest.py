@@ -209,7 +209,7 @@ def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
 @pytest.fixture(scope="session")
 def one_trial_export(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Read-only: a test that changes an export copies it first."""
-    from experiments.simulate import simulate_experiment
+    from experiments.simulation.simulate import simulate_experiment
 
     out = tmp_path_factory.mktemp("one-trial") / "export"
     return simulate_experiment(out, trials_per_condition=[1], conditions=["psi=0.01"], participants=1, seed=3, progress=False, workers=1)

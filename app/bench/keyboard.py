@@ -2,7 +2,7 @@
 
 One simulated page (app/bench/walker.py's `Walker`: held on/off keys over the server's key
 websocket, as a keyboard does) does model-robot trials on a real `hai serve`; the
-server's own logged `est_a` / `est_c` are measured (experiments/stability.py). The same
+server's own logged `est_a` / `est_c` are measured (experiments/simulation/stability.py). The same
 logged participant poses are then re-run (`hai resimulate`'s engine) with the robot's h
 switched to the other variants: the robot's estimate of that very motion under each h.
 The re-run is open loop (the page does not react to the re-run robot), so it compares h
@@ -21,7 +21,7 @@ import pandas as pd
 
 from app.bench.harness import BenchServer
 from app.bench.walker import Ctx, Eyes, Walker, walker
-from experiments.stability import stability
+from experiments.simulation.stability import stability
 
 CONDITIONS = "psi=0.001,psi=0.005,psi=0.01"
 
@@ -52,8 +52,8 @@ async def _drive(srv: BenchServer, minutes: float, seed: int) -> None:
 
 def run_keyboard_trial(minutes: float = 3.0, seed: int = 1, methods: tuple[str, ...] = ("one-step", "window", "held")) -> dict[str, Any]:
     """Drive the page for `minutes`; the server's logged measures and each h's re-run on the same poses."""
-    from experiments.resimulate import resimulate
-    from experiments.simulate import estimator_options
+    from experiments.simulation.resimulate import resimulate
+    from experiments.simulation.simulate import estimator_options
 
     srv = BenchServer()
     t0 = time.perf_counter()

@@ -2,7 +2,7 @@
 
 serve      `hai serve`                       data       `hai participant add|list`, `hai export`
 simulate   `hai simulate figures|experiment` bench      `hai bench model|server|load`
-(`hai analyze` is registered by experiments.cli_analyze)
+(`hai analyze` is registered by app.cli.analyze)
 """
 
 from app.cli.main import app, main

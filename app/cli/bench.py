@@ -128,7 +128,7 @@ def bench_fit(
     workers: int = typer.Option(2, min=1, help="processes simulating and fitting"),
 ) -> None:
     """Recovery of psi and c0 by `hai fit` on the paper's design simulated with known participants."""
-    from experiments.fit_recovery import recovery
+    from experiments.fitting.fit_recovery import recovery
 
     try:
         chosen = tuple(int(x) for x in seeds.split(",") if x.strip())
@@ -143,7 +143,7 @@ def bench_fit(
     if out is not None:
         table.to_csv(out, index=False)
     if figure is not None:
-        from experiments.fit_figures import recovery_figure
+        from experiments.fitting.fit_figures import recovery_figure
 
         recovery_figure(table, table.attrs.get("fits", {}), figure)
     if not json_out:
@@ -176,8 +176,8 @@ def bench_perception(
 ) -> None:
     """The simulated participant's perception against the truth: within 3.6 m, the correlation of
     its estimate of the robot's acceptance with the estimate from true poses; the seen speed's error SD."""
-    from experiments.perception import perception_check
-    from experiments.perception_sources import perception_sources, sources_table
+    from experiments.simulation.perception import perception_check
+    from experiments.simulation.perception_sources import perception_sources, sources_table
 
     if locomotion not in ("keyboard", "treadmill"):
         fail(f"--locomotion must be keyboard or treadmill; got {locomotion!r}")
@@ -211,7 +211,7 @@ def bench_estimate(
 ) -> None:
     """How steady the robot's estimate of a keyboard participant is, per h: share of ticks at |est| >= 0.99
     and strong sign flips (<= -0.5 to >= +0.5) per minute; targets <= 5 % and <= 2 a minute."""
-    from experiments.stability import simulated_stability
+    from experiments.simulation.stability import simulated_stability
 
     out: dict[str, object] = {"simulated": simulated_stability(_seeds(seeds), methods=("one-step", "window", "held"))}
     if server:

@@ -1,4 +1,4 @@
-"""`hai fit`: each trial's and each participant's c0 and psi from their paths (experiments/fit.py, fit_pool.py, docs/FIT.md)."""
+"""`hai fit`: each trial's and each participant's c0 and psi from their paths (experiments/fitting/fit.py, fit_pool.py, docs/FIT.md)."""
 
 from __future__ import annotations
 
@@ -24,8 +24,8 @@ def fit(
 
     from tqdm import tqdm
 
-    from experiments.fit import FitSettings, fit_export
-    from experiments.fit_pool import participant_table
+    from experiments.fitting.fit import FitSettings, fit_export
+    from experiments.fitting.fit_pool import participant_table
 
     log = open_log(source)
     if not (log.samples["phase"] == "trial").any():
@@ -41,7 +41,7 @@ def fit(
     people = participant_table(fits, settings)
     people.to_csv(out / "fits_participants.csv", index=False)
     if draws:
-        from experiments.fit_figures import figure_job
+        from experiments.fitting.fit_figures import figure_job
 
         rows = log.samples[log.samples["phase"] == "trial"]
         groups = {k: g for k, g in rows.groupby(["participant_id", "trial"], sort=False)}

@@ -22,8 +22,8 @@ class Log:
 def open_log(path: Path) -> Log:
     """An export folder (meta.json, also inside a BIDS export) or a data folder with a
     database; anything else is one clear error (exit 2)."""
-    from experiments.export import read_export
-    from experiments.schema import InputError
+    from experiments.data.export import read_export
+    from experiments.data.schema import InputError
 
     if not path.is_dir():
         fail(f"{path}: no such folder (give an export folder or a data folder)")

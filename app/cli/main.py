@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from app.cli import bench, data, fit, replay, resimulate, serve, simulate, study
-from experiments import cli_analyze
+from app.cli import analyze, bench, data, fit, replay, resimulate, serve, simulate, study
 
 app = typer.Typer(help="Spatial human-robot interaction lab: serve, simulate, analyze, benchmark.", no_args_is_help=True)
 
@@ -15,7 +14,7 @@ bench.register(app)
 serve.register(app)
 data.register(app)
 study.register(app)
-cli_analyze.register(app)
+analyze.register(app)
 resimulate.register(app)
 replay.register(app)
 fit.register(app)

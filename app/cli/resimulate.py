@@ -1,4 +1,4 @@
-"""`hai resimulate`: re-run every logged trial's robot from the log and compare (experiments/resimulate.py)."""
+"""`hai resimulate`: re-run every logged trial's robot from the log and compare (experiments/simulation/resimulate.py)."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ def resimulate(
     Prints the largest deviation per trial and per column; exits 0 when every trial
     matches (within 1e-9), 1 on a mismatch, 2 on bad input.
     """
-    from experiments.resimulate import CHECKED, TOLERANCE, ResimulationError, resimulate as run, summary
+    from experiments.simulation.resimulate import CHECKED, TOLERANCE, ResimulationError, resimulate as run, summary
 
     log = open_log(source)
     try:

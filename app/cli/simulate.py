@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 
 from app.cli.common import fail
-from experiments.design import PAPER_CONDITIONS, PAPER_COUNTS
+from experiments.simulation.design import PAPER_CONDITIONS, PAPER_COUNTS
 
 simulate = typer.Typer(help="Run the model headless: the paper's figures and whole simulated experiments.", no_args_is_help=True)
 
@@ -19,7 +19,7 @@ def figures(out: Path = typer.Option(..., "--out", help="folder for the PNGs and
 
     Each line printed is the caption of its figure panel, taken from simulation.json.
     """
-    from experiments.sim_figures import make_figures
+    from experiments.simulation.sim_figures import make_figures
 
     summary = make_figures(out)
     for kind, rows in summary.items():
@@ -44,8 +44,8 @@ def experiment(
     learning_rate: float = typer.Option(0.0, help="participants' delta-rule learning rate per task, in [0, 1] (0: no learning)"),
 ) -> None:
     """Run the paper's design headless: simulated participants doing 1-3 trials each."""
-    from experiments.design import parse_conditions, parse_counts
-    from experiments.simulate import POPULATIONS, estimator_options, simulate_experiment
+    from experiments.simulation.design import parse_conditions, parse_counts
+    from experiments.simulation.simulate import POPULATIONS, estimator_options, simulate_experiment
 
     if population not in POPULATIONS:
         fail(f"--population must be one of {', '.join(POPULATIONS)}; got {population!r}")
@@ -78,7 +78,7 @@ def sweep(
     learning_rate: float = typer.Option(0.0, help="participants' delta-rule learning rate per task"),
 ) -> None:
     """The paper's design over many seeds: one tidy table and the shares of seeds where each finding holds."""
-    from experiments.sweep import SweepConfig, run_sweep
+    from experiments.simulation.sweep import SweepConfig, run_sweep
 
     _check_participants(locomotion, learning_rate)
     try:
@@ -107,7 +107,7 @@ def sbc(
     """Simulation-based calibration of the Bayesian model: a rank histogram and a chi-square uniformity test per parameter."""
     import pandas as pd
 
-    from experiments.sbc import SBCConfig, rank_figure, run_sbc
+    from experiments.simulation.sbc import SBCConfig, rank_figure, run_sbc
 
     try:
         cfg = SBCConfig(datasets=datasets, draws=draws, thin=thin, warmup=warmup, bins=bins, seed=seed)
@@ -148,8 +148,8 @@ def power(
     ),
 ) -> None:
     """Power per design and hypothesis over simulated experiments, the smallest detectable effects, and the paper's design under a normal model."""
-    from experiments.bayes import check_mcmc_settings
-    from experiments.power import HYPOTHESES, PowerConfig, paper_normal, power_figure, run_power
+    from experiments.analysis.bayes import check_mcmc_settings
+    from experiments.simulation.power import HYPOTHESES, PowerConfig, paper_normal, power_figure, run_power
 
     try:
         ps = tuple(int(x) for x in participants.split(",") if x.strip())
@@ -198,7 +198,7 @@ def sweep_power_cmd(
     detecting each hypothesis by `hai simulate power`'s rules, with Wilson 95 % intervals."""
     import pandas as pd
 
-    from experiments.power import sweep_power
+    from experiments.simulation.power import sweep_power
 
     result = {}
     for folder in sweeps:

@@ -61,8 +61,8 @@ def study_add(
     """Create a study; its link (…/s/TOKEN) is the last line printed."""
     from app.schemas import StudyConfig
     from app.store import StoreError
-    from experiments.instruments import get_instrument
-    from experiments.schema import InputError
+    from experiments.data.instruments import get_instrument
+    from experiments.data.schema import InputError
 
     settings = load_settings(data=data, database_url=database_url)
     consent_text = ""

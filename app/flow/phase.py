@@ -13,8 +13,8 @@ from app.flow.plan import PhasePlan
 from app.flow.steps import StepKind
 from app.schemas import LastSample
 from app.settings import RobotSettings, Settings
-from experiments import records
-from experiments.schema import SAMPLE_COLUMNS, SAMPLE_LIVE_COLUMNS
+from experiments.data import records
+from experiments.data.schema import SAMPLE_COLUMNS, SAMPLE_LIVE_COLUMNS
 from model.condition import Condition
 from model.geometry import Pose
 from model.protocol import robot_seed

@@ -32,7 +32,7 @@ from app.live.screens import progress_message, screen_message
 from app.live.sync import ClockSync
 from app.live.wire import LiveSnapshot, PoseOut, StatePoint
 from app.store import Store
-from experiments.schema import SERVER_SAMPLE_COLUMNS
+from experiments.data.schema import SERVER_SAMPLE_COLUMNS
 from model.params import DT
 
 #: Events the page marks with a short, neutral cue (static/participant.js): a task's

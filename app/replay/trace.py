@@ -11,7 +11,7 @@ from pydantic import BaseModel
 #: The participant's view as the server draws it (app/live/view.py, app/settings.py).
 from app.scene import POLE_HEIGHT, POLE_RADIUS
 from app.settings import EYE_HEIGHT, HORIZONTAL_FOV_DEG
-from experiments.schema import split_events
+from experiments.data.schema import split_events
 
 
 class TraceError(ValueError):

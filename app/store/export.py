@@ -16,8 +16,8 @@ from sqlalchemy import Connection, select
 
 from app.store.studies import external_ids_of
 from app.store.tables import STORED_SAMPLE_COLUMNS, participants, phases, questionnaire_answers, samples, telemetry, withdrawals
-from experiments.export import write_export
-from experiments.schema import (
+from experiments.data.export import write_export
+from experiments.data.schema import (
     PHASES,
     QUESTIONNAIRE_COLUMNS,
     TRIAL_COLUMNS,
@@ -89,7 +89,7 @@ def _platform_json(ids: dict[str, list[str]]) -> str:
 
 def free_text_items(file_questionnaire: Any) -> frozenset[str]:
     """Item ids whose answers are free text: in the server's questionnaire file and every bundled instrument."""
-    from experiments.instruments import bundled
+    from experiments.data.instruments import bundled
 
     ids = {i.id for i in file_questionnaire.items if i.kind == "text"}
     ids |= {i.id for ins in bundled().values() for i in ins.items() if i.kind == "text"}

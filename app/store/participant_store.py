@@ -43,7 +43,7 @@ from app.store.tables import (
     samples,
     studies,
 )
-from experiments.schema import split_events
+from experiments.data.schema import split_events
 from model.condition import Condition
 
 

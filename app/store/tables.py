@@ -1,7 +1,7 @@
 """The database's tables (SQLAlchemy Core): what is stored, not what it means.
 
 Samples are stored with exactly the the core columns (docs/DATA.md), so an export is a query plus
-``experiments.export.write_export``.
+``experiments.data.export.write_export``.
 """
 
 from __future__ import annotations
@@ -10,9 +10,9 @@ from typing import Any
 
 from sqlalchemy import BigInteger, Boolean, Column, Float, Index, Integer, MetaData, String, Table, Text
 
-from experiments.schema import SERVER_SAMPLE_COLUMNS
+from experiments.data.schema import SERVER_SAMPLE_COLUMNS
 
-#: The samples table's columns, from the one home of the samples row (experiments/schema.py).
+#: The samples table's columns, from the one home of the samples row (experiments/data/schema.py).
 STORED_SAMPLE_COLUMNS = SERVER_SAMPLE_COLUMNS
 SCHEMA_VERSION = 2
 

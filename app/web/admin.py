@@ -56,7 +56,7 @@ from app.web.security import (
     revoke_session,
     safe_next,
 )
-from experiments.schema import sort_conditions
+from experiments.data.schema import sort_conditions
 
 router = APIRouter(prefix="/admin", tags=["admin"])
 
@@ -87,7 +87,7 @@ _FIELD_ORDER = {name: i for i, name in enumerate(FIELD_LABELS)}
 
 
 def _local_time(t: float | None) -> str:
-    # The experimenter's own clock, for reading; the export has UTC (experiments.schema.iso_time).
+    # The experimenter's own clock, for reading; the export has UTC (experiments.data.schema.iso_time).
     return datetime.fromtimestamp(t).strftime("%Y-%m-%d %H:%M:%S") if t else ""
 
 

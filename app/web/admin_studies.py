@@ -23,8 +23,8 @@ from app.web import deps
 from app.web.forms import FormBodyError, errors_by_field, read_form
 from app.web.pages import error_page, render
 from app.web.security import require_admin
-from experiments.instruments import bundled
-from experiments.schema import InputError
+from experiments.data.instruments import bundled
+from experiments.data.schema import InputError
 
 router = APIRouter(prefix="/admin", tags=["admin"])
 admin_only = [Depends(require_admin)]
@@ -98,7 +98,7 @@ def study_from_form(form: dict[str, str]) -> StudyConfig:
         for k, v in errors_by_field(e).items():
             errors.setdefault(_field_of(k, v), v)
     try:
-        from experiments.instruments import get_instrument
+        from experiments.data.instruments import get_instrument
 
         for name in cfg.questionnaire if cfg is not None else [x.strip() for x in form.get("questionnaire", "").split(",") if x.strip()]:
             get_instrument(name)

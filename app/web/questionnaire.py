@@ -1,4 +1,4 @@
-"""The questionnaire a participant answers: their study's instruments (experiments/instruments/),
+"""The questionnaire a participant answers: their study's instruments (experiments/data/instruments/),
 rendered in their language, and the check of a submitted form against them.
 
 A study names instruments by id ("paper", "godspeed", "rosas", "nasa_tlx"); the default
@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict
 from app.i18n import t
 from app.schemas import QuestionnaireConfig, StudyConfig, refused_character
 from app.settings import Settings
-from experiments.instruments import RenderedInstrument, RenderedItem, check_unique_items, get_instrument
+from experiments.data.instruments import RenderedInstrument, RenderedItem, check_unique_items, get_instrument
 
 
 class ShownInstrument(BaseModel):

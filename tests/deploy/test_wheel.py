@@ -138,7 +138,7 @@ def test_the_wheel_and_the_sdist_carry_static_the_templates_and_the_questionnair
     templates = sorted(p.name for p in (ROOT / "app" / "web" / "templates").iterdir())
     assert {f"app/static/{f}" for f in _static_files()} <= names  # static/ whole, subfolders too
     assert {f"app/web/templates/{t}" for t in templates} <= names
-    assert "app/questionnaire_default.json" in names and "experiments/instruments/paper.json" in names
+    assert "app/questionnaire_default.json" in names and "experiments/data/instruments/paper.json" in names
     with tarfile.open(installed.sdist) as tar:
         top = tar.getnames()[0].split("/")[0]
         members = set(tar.getnames())

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from experiments.export import read_export
+from experiments.data.export import read_export
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 

@@ -23,8 +23,8 @@ ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from experiments.export import write_export  # noqa: E402
-from experiments.schema import SAMPLE_COLUMNS  # noqa: E402
+from experiments.data.export import write_export  # noqa: E402
+from experiments.data.schema import SAMPLE_COLUMNS  # noqa: E402
 from model.condition import Condition  # noqa: E402
 
 POLES = {0: (-7.0, -3.5), 1: (-7.0, 0.0), 2: (-7.0, 3.5), 3: (7.0, -3.5), 4: (7.0, 0.0), 5: (7.0, 3.5)}

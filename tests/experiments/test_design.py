@@ -1,4 +1,4 @@
-"""The simulated design (experiments/design.py): the paper's counts, the server's rotation."""
+"""The simulated design (experiments/simulation/design.py): the paper's counts, the server's rotation."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from collections import Counter
 import pytest
 
 from app.flow.plan import rotation_conditions
-from experiments.design import PAPER_CONDITIONS, PAPER_COUNTS, assign, parse_conditions, parse_counts, rotation_rows
+from experiments.simulation.design import PAPER_CONDITIONS, PAPER_COUNTS, assign, parse_conditions, parse_counts, rotation_rows
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3, 17])

@@ -11,12 +11,12 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from experiments.analyze import run_analysis
-from experiments.cli_analyze import register
-from experiments.export import read_export, write_export
-from experiments.instruments import bundled
-from experiments.navigation import TASK_METRICS
-from experiments.schema import QUESTIONNAIRE_COLUMNS, InputError
+from app.cli.analyze import register
+from experiments.analysis.analyze import run_analysis
+from experiments.data.export import read_export, write_export
+from experiments.data.instruments import bundled
+from experiments.data.navigation import TASK_METRICS
+from experiments.data.schema import QUESTIONNAIRE_COLUMNS, InputError
 
 CONDS = ["psi=0.001", "psi=0.005", "psi=0.01", "RW"]
 ANOVA_KEYS = {"F", "df_between", "df_within", "p", "cohens_f"}
@@ -181,7 +181,7 @@ def test_warnings_and_provenance_in_results_and_report(analysed: Path) -> None:
 
 
 def test_warnings_name_divergences_rhat_and_missed_ticks() -> None:
-    from experiments.checks import warnings
+    from experiments.analysis.checks import warnings
 
     mcmc = {"divergences": 929, "draws": 4000, "rhat_max": 1.05, "ess_bulk_min": 2000.0, "chains": 4}
     trials = pd.DataFrame({"missed_ticks": [0, 82, 3]})

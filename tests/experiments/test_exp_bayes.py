@@ -6,8 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from experiments.bayes import check_mcmc_settings, fit
-from experiments.schema import InputError
+from experiments.analysis.bayes import check_mcmc_settings, fit
+from experiments.data.schema import InputError
 
 TRUE_MU0 = {"psi=0.001": 0.20, "psi=0.01": 0.30, "RW": 0.25}
 TRUE_MU1 = {"psi=0.001": 0.02, "psi=0.01": 0.0, "RW": -0.02}  # rising, flat, falling

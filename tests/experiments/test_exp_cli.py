@@ -10,7 +10,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from experiments.cli_analyze import register
+from app.cli.analyze import register
 
 
 def _app() -> typer.Typer:

@@ -10,8 +10,8 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-from experiments.export import BIDS_SOURCE_DIR, write_export
-from experiments.schema import CODEBOOK_FILE, FILES
+from experiments.data.export import BIDS_SOURCE_DIR, write_export
+from experiments.data.schema import CODEBOOK_FILE, FILES
 
 DATA_SUFFIXES = (".csv", ".parquet")
 

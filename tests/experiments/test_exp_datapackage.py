@@ -1,5 +1,5 @@
 """datapackage.json: every export folder is a Frictionless Data Package generated from
-experiments/schema.py (the codebook's source), and `frictionless validate` holds the
+experiments/data/schema.py (the codebook's source), and `frictionless validate` holds the
 data to it: types, constraints (ranges, allowed values, patterns) and missing values."""
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from experiments.codebook import DATAPACKAGE_FILE
-from experiments.schema import CODEBOOK_FILE
+from experiments.data.codebook import DATAPACKAGE_FILE
+from experiments.data.schema import CODEBOOK_FILE
 
 HAI = str(Path(sys.executable).with_name("hai"))
 FRICTIONLESS = str(Path(sys.executable).with_name("frictionless"))

@@ -9,8 +9,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from experiments.export import read_export, write_export
-from experiments.schema import (
+from experiments.data.export import read_export, write_export
+from experiments.data.schema import (
     PARTICIPANT_COLUMNS,
     QUESTIONNAIRE_COLUMNS,
     QUESTIONNAIRE_EXTRA_COLUMNS,
@@ -21,7 +21,7 @@ from experiments.schema import (
     ExportError,
     config_hash,
 )
-from experiments.tasks import build_tasks
+from experiments.data.tasks import build_tasks
 
 
 def _frames() -> dict[str, pd.DataFrame]:
@@ -191,8 +191,8 @@ def test_read_export_reports_a_missing_file_and_an_empty_file(tmp_path: Path) ->
 
 def test_pilot_participants_are_left_out_unless_asked_for(export_copy: Path) -> None:
 
-    from experiments.analyze import without_pilots
-    from experiments.schema import InputError
+    from experiments.analysis.analyze import without_pilots
+    from experiments.data.schema import InputError
 
     parts = pd.read_csv(export_copy / "participants.csv", dtype=str, keep_default_na=False)
     pilot = parts["participant_id"].iloc[0]

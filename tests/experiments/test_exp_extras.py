@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from experiments.extras import MissingExtra, require_analysis
-from experiments.schema import InputError
+from experiments.analysis.extras import MissingExtra, require_analysis
+from experiments.data.schema import InputError
 
 
 def test_a_missing_module_names_the_extra_and_how_to_install_it() -> None:

@@ -1,4 +1,4 @@
-"""Intervals of recovery correlations (experiments/fit_pool.py): Fisher's z for independent units, a cluster bootstrap for trials."""
+"""Intervals of recovery correlations (experiments/fitting/fit_pool.py): Fisher's z for independent units, a cluster bootstrap for trials."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from experiments.fit_pool import corr_interval
+from experiments.fitting.fit_pool import corr_interval
 
 
 def test_independent_units_get_fishers_interval() -> None:

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from experiments.fit import FitSettings
-from experiments.fit_recovery import POOLED_COLUMNS, RECOVERY_POPULATION, recovery
+from experiments.fitting.fit import FitSettings
+from experiments.fitting.fit_recovery import POOLED_COLUMNS, RECOVERY_POPULATION, recovery
 
 
 def _seed_file(cache: Path, seed: int, rng: np.random.Generator, population: dict, temperature: float | None = None) -> None:

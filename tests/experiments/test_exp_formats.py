@@ -13,9 +13,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from experiments.bids import CHANNELS, TASK, TRACKSYS, run_stem
-from experiments.export import BIDS_SOURCE_DIR, read_export, write_export
-from experiments.schema import ExportError
+from experiments.data.bids import CHANNELS, TASK, TRACKSYS, run_stem
+from experiments.data.export import BIDS_SOURCE_DIR, read_export, write_export
+from experiments.data.schema import ExportError
 
 
 def test_parquet_samples_read_back_exactly(frames: dict, small_export: Path, tmp_path: Path) -> None:
@@ -135,6 +135,6 @@ def test_every_bids_file_name_matches_the_bids_schema(bids_export: Path) -> None
 
 
 def test_bids_labels_are_alphanumeric_and_never_collide() -> None:
-    from experiments.bids import _labels
+    from experiments.data.bids import _labels
 
     assert _labels(["P-1", "P_1", "P1", "__", "sim-003"]) == {"P-1": "P1", "P_1": "P12", "P1": "P13", "__": "x", "sim-003": "sim003"}

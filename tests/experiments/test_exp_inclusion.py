@@ -13,9 +13,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from experiments.analyze import select_tasks
-from experiments.export import Export, read_export, write_export
-from experiments.tasks import build_tasks
+from experiments.analysis.analyze import select_tasks
+from experiments.data.export import Export, read_export, write_export
+from experiments.data.tasks import build_tasks
 
 KEY = ["participant_id", "trial"]
 

@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from experiments.instruments import (
+from experiments.data.instruments import (
     ALPHA_MIN_N,
     Instrument,
     bundled,
@@ -20,7 +20,7 @@ from experiments.instruments import (
     score_questionnaire,
     subscale_table,
 )
-from experiments.schema import QUESTIONNAIRE_COLUMNS, InputError
+from experiments.data.schema import QUESTIONNAIRE_COLUMNS, InputError
 
 ROOT = Path(__file__).resolve().parents[2]
 

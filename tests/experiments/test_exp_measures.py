@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from experiments.measures import (
+from experiments.data.measures import (
     PER_TRIAL_COLUMNS,
     a_void,
     frame_abs_sin,

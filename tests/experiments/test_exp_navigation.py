@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from experiments.navigation import (
+from experiments.data.navigation import (
     AGENT_METRICS,
     PAIR_METRICS,
     STALL_SPEED,
@@ -21,8 +21,8 @@ from experiments.navigation import (
     task_metrics,
     time_to_collision,
 )
-from experiments.schema import COLLISION_DISTANCE, TASK_EXTRA_COLUMNS
-from experiments.tasks import build_tasks
+from experiments.data.schema import COLLISION_DISTANCE, TASK_EXTRA_COLUMNS
+from experiments.data.tasks import build_tasks
 
 DT = 0.05
 

@@ -1,4 +1,4 @@
-"""Power analysis (experiments/power.py): the detection rules, the intervals, the normal-model power against theory."""
+"""Power analysis (experiments/simulation/power.py): the detection rules, the intervals, the normal-model power against theory."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import pytest
 import scipy.stats
 from statsmodels.stats.proportion import proportion_confint
 
-from experiments import power
-from experiments.design import PAPER_COUNTS
+from experiments.simulation import power
+from experiments.simulation.design import PAPER_COUNTS
 
 
 def test_the_paper_sized_design_is_the_papers() -> None:

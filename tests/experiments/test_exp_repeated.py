@@ -1,4 +1,4 @@
-"""The repeated-measures models (experiments/repeated.py): recovery on known data, and equality with R's lme4."""
+"""The repeated-measures models (experiments/analysis/repeated.py): recovery on known data, and equality with R's lme4."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 from statsmodels.stats.multitest import multipletests
 
-from experiments import repeated
+from experiments.analysis import repeated
 
 ROOT = Path(__file__).resolve().parents[2]
 ORDER = ["psi=0.001", "psi=0.005", "psi=0.01", "RW"]
@@ -194,7 +194,7 @@ def test_per_task_nested_model_equals_lme4(tmp_path: Path) -> None:
 def test_bayesian_model_with_a_participant_level_recovers_its_sd_and_the_trial_order() -> None:
     """Participants' intercepts spread with SD 0.15 and a_void rising 0.05 per trial: the
     participant-level model finds both (the paper's model has no place for either)."""
-    from experiments import bayes
+    from experiments.analysis import bayes
 
     rng = np.random.default_rng(9)
     rows = []

@@ -1,4 +1,4 @@
-"""Simulation-based calibration (experiments/sbc.py): the rank statistic, and one real data set of the Bayesian model."""
+"""Simulation-based calibration (experiments/simulation/sbc.py): the rank statistic, and one real data set of the Bayesian model."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from experiments import sbc
+from experiments.simulation import sbc
 
 
 def _toy_ranks(posterior_sd_factor: float, shift: float, n: int = 400, L: int = 99, seed: int = 0) -> np.ndarray:

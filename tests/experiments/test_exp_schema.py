@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, strategies as st
 
-from experiments.schema import (
+from experiments.data.schema import (
     PARTICIPANT_COLUMNS,
     QUESTIONNAIRE_COLUMNS,
     SAMPLE_COLUMNS,

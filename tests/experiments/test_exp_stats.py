@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 from statsmodels.stats.multicomp import pairwise_tukeyhsd
 
-from experiments.stats import anova, by_condition, compare, mixed_model, tukey
+from experiments.analysis.stats import anova, by_condition, compare, mixed_model, tukey
 
 CONDS = ["psi=0.001", "psi=0.005", "psi=0.01", "RW"]
 N = [11, 16, 14, 13]

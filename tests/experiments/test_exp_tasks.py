@@ -8,8 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from experiments.schema import SAMPLE_COLUMNS, TASK_COLUMNS, TASK_EXTRA_COLUMNS, ExportError
-from experiments.tasks import build_tasks, compare_tasks
+from experiments.data.schema import SAMPLE_COLUMNS, TASK_COLUMNS, TASK_EXTRA_COLUMNS, ExportError
+from experiments.data.tasks import build_tasks, compare_tasks
 
 
 def _row(task: int, target: str, tick: int, px: float, py: float, event: str = "", tx: float = 7.0, ty: float = 0.0) -> dict:
@@ -87,7 +87,7 @@ def test_compare_tasks_names_the_disagreeing_task() -> None:
 
 
 def test_compare_tasks_checks_the_navigation_metrics_when_tasks_csv_has_them() -> None:
-    from experiments.navigation import TASK_METRICS
+    from experiments.data.navigation import TASK_METRICS
 
     expected = build_tasks(_samples())
     old_style = expected.drop(columns=list(TASK_METRICS))  # an export written before the metrics existed

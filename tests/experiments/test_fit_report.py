@@ -8,8 +8,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from experiments.analyze import run_analysis
-from experiments.schema import InputError
+from experiments.analysis.analyze import run_analysis
+from experiments.data.schema import InputError
 
 
 def test_analyze_report_gets_the_fitted_parameters(small_export: Path, tmp_path: Path) -> None:

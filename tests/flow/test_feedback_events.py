@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from experiments.schema import SERVER_SAMPLE_COLUMNS, split_events
+from experiments.data.schema import SERVER_SAMPLE_COLUMNS, split_events
 from flows import Clock, fresh, start
 
 

@@ -24,7 +24,7 @@ from app.flow import (
     SubmitQuestionnaire,
 )
 from app.flow.ops import SetLifecycle
-from experiments.schema import SERVER_SAMPLE_COLUMNS
+from experiments.data.schema import SERVER_SAMPLE_COLUMNS
 from flows import FAM, PRACTICE, SETTINGS, Clock, finish_phase, fresh, questionnaire, start, trial
 
 ANSWERS = {"safety": "5", "comments": "fine"}

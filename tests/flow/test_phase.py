@@ -9,7 +9,7 @@ import numpy as np
 from app.flow import make_phase, restore_phase
 from app.flow.phase import sample_row
 from app.schemas import LastSample
-from experiments.schema import SERVER_SAMPLE_COLUMNS
+from experiments.data.schema import SERVER_SAMPLE_COLUMNS
 from flows import FAM, SETTINGS, plan_for, trial
 from model.geometry import Pose
 

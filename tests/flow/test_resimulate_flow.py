@@ -1,4 +1,4 @@
-"""`experiments/resimulate.py` on trials driven through the server's own flow: pauses,
+"""`experiments/simulation/resimulate.py` on trials driven through the server's own flow: pauses,
 missed ticks, a skipped task and a restart of the server are re-run as the server ran them."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ import pytest
 
 from app.flow import ParticipantFlow, Step, StepKind
 from app.schemas import LastSample
-from experiments.resimulate import resimulate
-from experiments.schema import SERVER_SAMPLE_COLUMNS, TRIAL_COLUMNS, split_events
+from experiments.data.schema import SERVER_SAMPLE_COLUMNS, TRIAL_COLUMNS, split_events
+from experiments.simulation.resimulate import resimulate
 from flows import SETTINGS, Clock, snapshot, start
 
 TRIAL1 = Step(StepKind.TRIAL, 1)

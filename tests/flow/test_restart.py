@@ -10,7 +10,7 @@ import pytest
 
 from app.flow import END, Advance, EndPhase, ParticipantFlow, PhaseStatus, SessionStatus, Step, StepKind
 from app.schemas import LastSample
-from experiments.schema import SAMPLE_COLUMNS
+from experiments.data.schema import SAMPLE_COLUMNS
 from flows import FAM, PRACTICE, SETTINGS, Clock, plan_for, questionnaire, snapshot, trial
 
 STEPS = plan_for().steps  # familiarization, practice, trial 1, questionnaire 1, trial 2, questionnaire 2, end

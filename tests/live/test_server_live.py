@@ -240,8 +240,8 @@ def test_questionnaire_once_only_and_the_flow_to_the_end(server: ServerProcess) 
 
 
 def test_export_while_serving_has_the_spec_columns(server: ServerProcess, tmp_path) -> None:
-    from experiments.export import read_export
-    from experiments.schema import FILE_COLUMNS
+    from experiments.data.export import read_export
+    from experiments.data.schema import FILE_COLUMNS
 
     p = server.add_participant("exp-1", "--no-familiarization", "--no-practice", "--conditions", "psi=0.001")
     with KeyClient(server.ws_url, p.path) as c:

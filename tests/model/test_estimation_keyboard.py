@@ -1,4 +1,4 @@
-"""h on people driving the keyboard avatar (experiments/recovery.py, docs/MODEL.md).
+"""h on people driving the keyboard avatar (experiments/simulation/recovery.py, docs/MODEL.md).
 
 Criterion for the default: the held h (squared errors over the window) must recover
 keyboard agents at least as well as the paper's one-step h and the bounded window, and
@@ -9,7 +9,7 @@ on [-1, 1] is within 0.25 of a uniform truth in 23 % of cases).
 
 from __future__ import annotations
 
-from experiments.recovery import recovery
+from experiments.simulation.recovery import recovery
 from model.params import EstimatorConfig
 
 CHANCE = 1 - (1 - 0.25 / 2) ** 2  # P(|U - V| <= 0.25) for U, V uniform on [-1, 1]: 0.234

@@ -12,7 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from app.cli.main import app
-from experiments.fit import PSI_GRID, _states, series
+from experiments.fitting.fit import PSI_GRID, _states, series
 from model.params import DT, ParticipantConfig
 from model.update import consider_bounded
 
@@ -66,10 +66,10 @@ def test_the_state_recursion_is_the_participants_g(one_trial_export: Path) -> No
 
 
 def test_a_fit_retempered_equals_the_fit_at_that_temperature(one_trial_export: Path) -> None:
-    """The temperature rule (experiments/fit_diagnose.py --temperatures) re-tempers kept fits
+    """The temperature rule (experiments/fitting/fit_diagnose.py --temperatures) re-tempers kept fits
     instead of fitting again at every T: the same posterior as a fit at that T."""
-    from experiments.fit import FitSettings, fit_trial
-    from experiments.fit_diagnose import retemper
+    from experiments.fitting.fit import FitSettings, fit_trial
+    from experiments.fitting.fit_diagnose import retemper
 
     s = pd.read_csv(one_trial_export / "samples.csv")
     rows = s[(s["participant_id"] == "sim-001") & (s["phase"] == "trial")].sort_values("tick")
@@ -87,7 +87,7 @@ def test_a_fit_retempered_equals_the_fit_at_that_temperature(one_trial_export: P
 
 
 def test_the_temperature_rule_takes_the_coverage_nearest_nominal() -> None:
-    from experiments.fit_diagnose import choose
+    from experiments.fitting.fit_diagnose import choose
 
     scan = [{"temperature": t, "coverage90_c0": c} for t, c in [(0.1, 0.944), (0.15, 0.907), (0.16, 0.889), (0.2, 0.852)]]
     assert choose(scan) == 0.15

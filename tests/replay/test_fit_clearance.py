@@ -10,10 +10,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from experiments.fit import CLEAR_GRID, FitSettings, TrialFit, _states, clearance_prior, fit_trial, residuals, series
-from experiments.fit_figures import recovery_figure
-from experiments.fit_recovery import pool_participants
-from experiments.simulate import _one_trial
+from experiments.fitting.fit import CLEAR_GRID, FitSettings, TrialFit, _states, clearance_prior, fit_trial, residuals, series
+from experiments.fitting.fit_figures import recovery_figure
+from experiments.fitting.fit_recovery import pool_participants
+from experiments.simulation.simulate import _one_trial
 from model.params import DT, FieldConfig, ParticipantConfig, PerceptionConfig, State
 
 

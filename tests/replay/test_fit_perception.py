@@ -1,4 +1,4 @@
-"""The fit's perception ensemble (experiments/fit_perception.py, docs/FIT.md): with no
+"""The fit's perception ensemble (experiments/fitting/fit_perception.py, docs/FIT.md): with no
 perception error it is the fit's own estimate and state; with the model's error its draws
 differ from each other, and the fit with the ensemble still fits; averaging the likelihood
 over draws of no error is the single-draw fit."""
@@ -9,9 +9,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from experiments.fit import C0_GRID, PSI_GRID, FitSettings, _states, expected_states, fit_trial, series
-from experiments.fit_perception import perceived_acceptance, perception_errors
-from experiments.simulate import _one_trial
+from experiments.fitting.fit import C0_GRID, PSI_GRID, FitSettings, _states, expected_states, fit_trial, series
+from experiments.fitting.fit_perception import perceived_acceptance, perception_errors
+from experiments.simulation.simulate import _one_trial
 from model.params import DT, FieldConfig, ParticipantConfig, State
 
 

@@ -1,4 +1,4 @@
-"""The fit sees the robot as the participant did (experiments/fit_view.py, docs/FIT.md): only in
+"""The fit sees the robot as the participant did (experiments/fitting/fit_view.py, docs/FIT.md): only in
 the 90 deg view logged as `p_face_yaw`, remembered when out of it, its motion read over 100 ms."""
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from experiments.fit import CLEAR_GRID, FitSettings, _states, residuals, series
-from experiments.simulate import _one_trial
+from experiments.fitting.fit import CLEAR_GRID, FitSettings, _states, residuals, series
+from experiments.simulation.simulate import _one_trial
 from model.params import DT, FieldConfig, ParticipantConfig, PerceptionConfig, State
 
 pytestmark = pytest.mark.slow

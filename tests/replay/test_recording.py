@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 
 from app.cli.main import app
 from app.scene import RED
-from experiments.export import read_export
+from experiments.data.export import read_export
 
 
 def decode(data: bytes) -> dict[str, Any]:

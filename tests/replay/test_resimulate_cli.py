@@ -12,7 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from app.cli.main import app
-from experiments.simulate import simulate_experiment
+from experiments.simulation.simulate import simulate_experiment
 
 runner = CliRunner()
 

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from experiments.control import still_control
-from experiments.export import read_export
-from experiments.simulate import simulate_experiment, simulate_frames
+from experiments.data.export import read_export
+from experiments.simulation.control import still_control
+from experiments.simulation.simulate import simulate_experiment, simulate_frames
 from model.params import FieldConfig
 from model.protocol import trial_targets
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from experiments.sim_figures import make_figures
+from experiments.simulation.sim_figures import make_figures
 
 CONDS = ["psi=0.001", "psi=0.005", "psi=0.01", "RW"]
 
@@ -58,7 +58,7 @@ def test_each_scenario_panel_draws_both_paths_and_the_states(figures: tuple[Path
     # except the random walker, which has no state to draw).
     from matplotlib.image import imread
 
-    from experiments.sim_figures import P_COLOUR, R_COLOUR
+    from experiments.simulation.sim_figures import P_COLOUR, R_COLOUR
 
     out, _ = figures
     for name in ["fig8_reject.png", "fig9_approach.png"]:
@@ -97,7 +97,7 @@ def test_the_figure_panels_say_what_simulation_json_says(figures: tuple[Path, di
 def test_scenario_figure_draws_the_given_captions(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import matplotlib.axes
 
-    from experiments import sim_figures
+    from experiments.simulation import sim_figures
 
     seen: list[str] = []
     real = matplotlib.axes.Axes.set_title

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from experiments.simulate import drawn_participants, simulate_frames
-from experiments.stability import stability, strong_flips
+from experiments.simulation.simulate import drawn_participants, simulate_frames
+from experiments.simulation.stability import stability, strong_flips
 
 COUNTS = (1, 1)
 CONDITIONS = ("psi=0.01", "RW")

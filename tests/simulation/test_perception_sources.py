@@ -1,4 +1,4 @@
-"""experiments/perception_sources.py: open-loop replays of the participant's perception on its own ticks."""
+"""experiments/simulation/perception_sources.py: open-loop replays of the participant's perception on its own ticks."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from experiments.perception import _people, _trial, perception_check
-from experiments.perception_sources import VARIANTS, _rng, perception_sources, replay, sources_table
+from experiments.simulation.perception import _people, _trial, perception_check
+from experiments.simulation.perception_sources import VARIANTS, _rng, perception_sources, replay, sources_table
 
 pytestmark = pytest.mark.slow
 

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from experiments.power import PowerConfig, simulate_design
+from experiments.simulation.power import PowerConfig, simulate_design
 
 
 def _app():  # type: ignore[no-untyped-def]
@@ -47,7 +47,7 @@ def test_a_learning_rate_changes_the_simulated_participants_and_the_same_rate_re
 
 
 def test_the_summary_has_one_design_per_rate_and_participants() -> None:
-    from experiments.power import summarise
+    from experiments.simulation.power import summarise
 
     cfg = PowerConfig(participants=(10, 20), learning_rates=(0.0, 0.5))
     runs = [{"participants": p, "learning_rate": r, "seed": s, "avoid_sd_within": 0.05, "movement_sd_within": 2.0, "mu1_sd": 0.01,

@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import pytest
 
-from experiments import stats
-from experiments.design import PAPER_CONDITIONS, PAPER_COUNTS
-from experiments.measures import per_trial
-from experiments.schema import is_pole_target
-from experiments.simulate import simulate_frames
-from experiments.tasks import build_tasks
+from experiments.analysis import stats
+from experiments.data.measures import per_trial
+from experiments.data.schema import is_pole_target
+from experiments.data.tasks import build_tasks
+from experiments.simulation.design import PAPER_CONDITIONS, PAPER_COUNTS
+from experiments.simulation.simulate import simulate_frames
 
 ORDER = list(PAPER_CONDITIONS)
 

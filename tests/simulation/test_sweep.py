@@ -8,7 +8,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from experiments.sweep import PER_SEED_COLUMNS, SweepConfig, run_sweep
+from experiments.simulation.sweep import PER_SEED_COLUMNS, SweepConfig, run_sweep
 
 pytestmark = pytest.mark.slow
 

@@ -14,7 +14,7 @@ from app.schemas import ParticipantCreate
 from app.settings import Settings
 from app.store import Store
 from app.store.leases import process_owner
-from experiments.schema import SERVER_SAMPLE_COLUMNS
+from experiments.data.schema import SERVER_SAMPLE_COLUMNS
 
 TRIAL_1, Q_1, TRIAL_2 = Step(StepKind.TRIAL, 1), Step(StepKind.QUESTIONNAIRE, 1), Step(StepKind.TRIAL, 2)
 

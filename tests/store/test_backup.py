@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 from app.store.backup import pg_tool
-from experiments.export import read_export
+from experiments.data.export import read_export
 from hai_server import ServerProcess
 from hai_wsclient import KeyClient
 

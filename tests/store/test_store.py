@@ -15,7 +15,7 @@ from app.flow import ROTATION, EndPhase, PhaseStatus, StartPhase, Step, StepKind
 from app.schemas import PAPER_CONDITIONS, Condition, ParticipantCreate
 from app.settings import Settings, resolve_admin_token
 from app.store import Store, StoreError
-from experiments.schema import SERVER_SAMPLE_COLUMNS
+from experiments.data.schema import SERVER_SAMPLE_COLUMNS
 
 TRIAL_1, Q_1 = Step(StepKind.TRIAL, 1), Step(StepKind.QUESTIONNAIRE, 1)
 END = Step(StepKind.END)

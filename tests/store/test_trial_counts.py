@@ -6,7 +6,7 @@ import pandas as pd
 
 from app.schemas import Condition
 from app.store.export import _trials
-from experiments.schema import FILES, TRIAL_COLUMNS, TRIAL_EXTRA_COLUMNS
+from experiments.data.schema import FILES, TRIAL_COLUMNS, TRIAL_EXTRA_COLUMNS
 
 
 def test_a_trial_with_two_reached_and_eight_skipped_is_not_ten_done() -> None:

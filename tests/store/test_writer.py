@@ -21,7 +21,7 @@ from app.store import Store
 from app.store.apply import apply as apply_op
 from app.store.engine import make_engine
 from app.store.writer import SampleWriter
-from experiments.schema import SERVER_SAMPLE_COLUMNS
+from experiments.data.schema import SERVER_SAMPLE_COLUMNS
 
 HOUR = 3600.0
 TRIAL_1 = Step(StepKind.TRIAL, 1)

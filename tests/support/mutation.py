@@ -38,9 +38,9 @@ WORK = ROOT / ".mutation"
 GROUPS: dict[str, tuple[list[str], list[str]]] = {
     # group: (modules to mutate, the test files that cover them)
     "writer": (["app/store/writer.py"], ["tests/store/test_writer.py", "tests/store/test_store.py", "tests/store/test_storage_faults.py"]),
-    "stats": (["experiments/stats.py"], ["tests/experiments/test_exp_stats.py"]),
+    "stats": (["experiments/analysis/stats.py"], ["tests/experiments/test_exp_stats.py"]),
     "measures": (
-        ["experiments/measures.py", "experiments/navigation.py"],
+        ["experiments/data/measures.py", "experiments/data/navigation.py"],
         [
             "tests/experiments/test_exp_measures.py",
             "tests/experiments/test_exp_navigation.py",

@@ -26,7 +26,7 @@ from admin_helpers import (
 from app.flow import ROTATION
 from app.schemas import PAPER_CONDITIONS
 from evidence import Bystander
-from experiments.schema import FILE_COLUMNS
+from experiments.data.schema import FILE_COLUMNS
 from hai_server import ServerProcess
 from hai_wsclient import KeyClient
 

@@ -272,7 +272,7 @@ def test_a_trial_in_the_browser(server: ServerProcess, browser: Any, tmp_path: P
 
     out = tmp_path / "export"
     server.cli("export", "--out", str(out), "--data", str(server.data_dir))
-    from experiments.schema import SAMPLE_COLUMNS, TASK_COLUMNS
+    from experiments.data.schema import SAMPLE_COLUMNS, TASK_COLUMNS
 
     assert (out / "samples.csv").read_text().splitlines()[0].split(",")[: len(SAMPLE_COLUMNS)] == list(SAMPLE_COLUMNS)
     tasks = (out / "tasks.csv").read_text().splitlines()

@@ -1,0 +1,245 @@
+"""Hierarchical regression of a_void on the movement index (docs/DATA.md, Statistics, paper Eq. 8-10).
+
+For trial i under condition c(i) and the m-th movement of that trial (m = the task's
+number 1..10; object tasks leave gaps):
+
+    beta0_i ~ Normal(mu0_c, sigma0)
+    beta1_i ~ Normal(mu1_c, sigma1)
+    a_im    ~ Normal(beta1_i * m + beta0_i, sigma2)
+
+Weakly informative priors (a_void lies in [0, 1]; m in 1..10):
+
+    mu0_c  ~ Normal(0.5, 0.5)    intercepts anywhere in the feasible range
+    mu1_c  ~ Normal(0, 0.1)      a slope of +-0.2 per movement (2 SD) spans the whole range in 10 movements
+    sigma0 ~ HalfNormal(0.5)
+    sigma1 ~ HalfNormal(0.1)
+    sigma2 ~ HalfNormal(0.5)
+
+Optionally (H2's protocol check, docs/reproduction/README.md) the mean of a_im also gets
+fixed effects of covariates, e.g. "first task of the trial" and "starts after an object
+task", each with gamma ~ Normal(0, 0.5): mu1 is then the slope with those accounted for.
+
+With ``participant_level`` (the repeated-measures variant, experiments/analysis/repeated.py) a
+participant p(i)'s trials share an intercept u_p:
+
+    beta0_i ~ Normal(mu0_c + u_p(i), sigma0),  u_p ~ Normal(0, sigma_p),  sigma_p ~ HalfNormal(0.5)
+
+and trial order enters as the covariate ``order`` (the trial's number minus 1).
+
+Non-centred: beta0_i = mu0_c + sigma0 * z0_i, beta1_i = mu1_c + sigma1 * z1_i with
+z ~ Normal(0, 1), which avoids the funnel when sigma1 is small (it is, for slopes).
+
+Sampled with nutpie (default; compiled through numba, whose cache under the pytensor
+compile dir makes later runs faster) or PyMC's own NUTS. ``iter`` includes ``warmup``
+(Stan's convention).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from experiments.data.schema import InputError
+
+PRIORS = {
+    "mu0": ("Normal", 0.5, 0.5),
+    "mu1": ("Normal", 0.0, 0.1),
+    "sigma0": ("HalfNormal", 0.5),
+    "sigma1": ("HalfNormal", 0.1),
+    "sigma2": ("HalfNormal", 0.5),
+    "gamma": ("Normal", 0.0, 0.5),
+    "sigma_p": ("HalfNormal", 0.5),
+}
+SAMPLERS = ("nutpie", "pymc")
+M_GRID = np.arange(1, 11, dtype=float)
+
+
+@dataclass
+class BayesFit:
+    conditions: list[str]
+    summary: dict[str, dict[str, float]]  # results.json "bayes"
+    mcmc: dict[str, Any]  # results.json "mcmc"
+    #: per condition, over M_GRID: mean and 95 % band of mu0_c + mu1_c m, and the 95 %
+    #: posterior predictive interval of a new trial's a_void at m
+    curves: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    #: posterior draws of mu0, mu1: condition -> 1-D array (chains x draws flattened)
+    draws: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+
+
+def check_mcmc_settings(chains: int, iterations: int, warmup: int) -> None:
+    if chains < 1:
+        raise InputError(f"--chains must be at least 1, got {chains}")
+    if warmup < 1:
+        raise InputError(f"--warmup must be at least 1, got {warmup}")
+    if warmup >= iterations:
+        raise InputError(
+            f"--warmup ({warmup}) must be smaller than --iter ({iterations}): --iter counts warm-up too "
+            f"(Stan's convention), so {iterations} - {warmup} draws per chain would be kept"
+        )
+
+
+def _import_pymc():
+    # ArviZ and PyMC announce refactors on import; they are not the user's problem.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import arviz as az
+        import pymc as pm
+    return az, pm
+
+
+def build_model(data: pd.DataFrame, conditions: Sequence[str], covariates: Sequence[str] = (), participant_level: bool = False):
+    """The PyMC model. ``data`` columns: trial_id, condition, m, a_void (pole tasks only), the covariates,
+    and participant_id with ``participant_level``."""
+    _, pm = _import_pymc()
+    trial_ids, trial_idx = np.unique(data["trial_id"].to_numpy(str), return_inverse=True)
+    cond_of_trial = (
+        data.groupby("trial_id", sort=True)["condition"].first().reindex(trial_ids).map({c: i for i, c in enumerate(conditions)})
+    )
+    if cond_of_trial.isna().any():
+        raise ValueError("a trial has a condition not in `conditions`")
+    ci = cond_of_trial.to_numpy(dtype=np.int64)
+    m = data["m"].to_numpy(dtype=float)
+    y = data["a_void"].to_numpy(dtype=float)
+    coords = {"condition": list(conditions), "trial": list(trial_ids)}
+    with pm.Model(coords=coords) as model:
+        mu0 = pm.Normal("mu0", PRIORS["mu0"][1], PRIORS["mu0"][2], dims="condition")
+        mu1 = pm.Normal("mu1", PRIORS["mu1"][1], PRIORS["mu1"][2], dims="condition")
+        sigma0 = pm.HalfNormal("sigma0", PRIORS["sigma0"][1])
+        sigma1 = pm.HalfNormal("sigma1", PRIORS["sigma1"][1])
+        sigma2 = pm.HalfNormal("sigma2", PRIORS["sigma2"][1])
+        z0 = pm.Normal("z0", 0.0, 1.0, dims="trial")
+        z1 = pm.Normal("z1", 0.0, 1.0, dims="trial")
+        beta0 = mu0[ci] + sigma0 * z0
+        if participant_level:
+            pid_of_trial = data.groupby("trial_id", sort=True)["participant_id"].first().reindex(trial_ids).to_numpy(str)
+            people, pi = np.unique(pid_of_trial, return_inverse=True)
+            model.add_coord("participant", list(people))
+            sigma_p = pm.HalfNormal("sigma_p", PRIORS["sigma_p"][1])
+            zp = pm.Normal("zp", 0.0, 1.0, dims="participant")
+            beta0 = beta0 + sigma_p * zp[pi]
+        beta1 = mu1[ci] + sigma1 * z1
+        mean = beta1[trial_idx] * m + beta0[trial_idx]
+        if covariates:
+            x = data[list(covariates)].to_numpy(dtype=float)
+            gamma = pm.Normal("gamma", PRIORS["gamma"][1], PRIORS["gamma"][2], shape=len(covariates))
+            mean = mean + pm.math.dot(x, gamma)
+        # Shared data, so that a compiled model can be refitted to new outcomes (experiments/simulation/sbc.py).
+        pm.Normal("a_void", mean, sigma2, observed=pm.Data("y_obs", y))
+    return model
+
+
+def fit(
+    data: pd.DataFrame,
+    conditions: Sequence[str],
+    *,
+    chains: int = 4,
+    iterations: int = 10_000,
+    warmup: int = 5_000,
+    seed: int = 1,
+    sampler: str = "nutpie",
+    progress: bool = False,
+    covariates: Sequence[str] = (),
+    cores: int | None = None,
+    participant_level: bool = False,
+) -> BayesFit:
+    """Sample the posterior and summarise it per condition (``cores``: default one per chain)."""
+    check_mcmc_settings(chains, iterations, warmup)
+    if sampler not in SAMPLERS:
+        raise InputError(f"--sampler must be one of {', '.join(SAMPLERS)}, got {sampler!r}")
+    conditions = [c for c in conditions if (data["condition"] == c).any()]
+    if not conditions or data.empty:
+        raise InputError("no pole tasks to fit the Bayesian model to")
+    az, pm = _import_pymc()
+    draws = iterations - warmup
+    cores = cores or max(1, min(chains, os.cpu_count() or 1))
+    t0 = time.perf_counter()
+    model = build_model(data, conditions, covariates, participant_level)
+    kept = ["mu0", "mu1", "sigma0", "sigma1", "sigma2"] + (["gamma"] if covariates else []) + (["sigma_p"] if participant_level else [])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        if sampler == "nutpie":
+            import nutpie
+
+            compiled = nutpie.compile_pymc_model(model, var_names=kept)
+            t1 = time.perf_counter()
+            idata = nutpie.sample(
+                compiled, draws=draws, tune=warmup, chains=chains, cores=cores, seed=seed,
+                save_warmup=False, progress_bar=progress,
+            )  # fmt: skip
+        else:
+            t1 = time.perf_counter()
+            with model:
+                idata = pm.sample(
+                    draws=draws, tune=warmup, chains=chains, cores=cores, random_seed=seed,
+                    progressbar=progress, compute_convergence_checks=False, var_names=kept,
+                )  # fmt: skip
+        t2 = time.perf_counter()
+        post = idata.posterior
+        rhat = az.rhat(post[["mu0", "mu1"]])
+        ess = az.ess(post[["mu0", "mu1"]], method="bulk")
+    divergences = int(idata.sample_stats["diverging"].sum()) if "diverging" in idata.sample_stats else None
+
+    rng = np.random.default_rng(seed)
+    summary: dict[str, dict[str, float]] = {}
+    curves: dict[str, dict[str, np.ndarray]] = {}
+    draws_out: dict[str, dict[str, np.ndarray]] = {}
+    s0 = post["sigma0"].to_numpy().ravel()
+    s1 = post["sigma1"].to_numpy().ravel()
+    s2 = post["sigma2"].to_numpy().ravel()
+    for cond in conditions:
+        mu0 = post["mu0"].sel(condition=cond).to_numpy().ravel()
+        mu1 = post["mu1"].sel(condition=cond).to_numpy().ravel()
+        q0 = np.quantile(mu0, [0.025, 0.10, 0.90, 0.975])
+        q1 = np.quantile(mu1, [0.025, 0.10, 0.90, 0.975])
+        summary[cond] = {
+            "p_mu1_positive": float(np.mean(mu1 > 0)),
+            "mu1_mean": float(mu1.mean()),
+            "mu1_q025": float(q1[0]), "mu1_q10": float(q1[1]), "mu1_q90": float(q1[2]), "mu1_q975": float(q1[3]),
+            "mu0_mean": float(mu0.mean()),
+            "mu0_q025": float(q0[0]), "mu0_q10": float(q0[1]), "mu0_q90": float(q0[2]), "mu0_q975": float(q0[3]),
+            "rhat_max": float(max(rhat["mu0"].sel(condition=cond), rhat["mu1"].sel(condition=cond))),
+            "ess_min": float(min(ess["mu0"].sel(condition=cond), ess["mu1"].sel(condition=cond))),
+        }  # fmt: skip
+        line = mu0[:, None] + mu1[:, None] * M_GRID[None, :]
+        # A new trial's a_void at m: draw its beta0, beta1, then the observation noise.
+        b0 = mu0 + s0 * rng.standard_normal(mu0.size)
+        b1 = mu1 + s1 * rng.standard_normal(mu1.size)
+        pred = b0[:, None] + b1[:, None] * M_GRID[None, :] + s2[:, None] * rng.standard_normal(line.shape)
+        curves[cond] = {
+            "m": M_GRID,
+            "mean": line.mean(axis=0),
+            "low": np.quantile(line, 0.025, axis=0),
+            "high": np.quantile(line, 0.975, axis=0),
+            "pred_low": np.quantile(pred, 0.025, axis=0),
+            "pred_high": np.quantile(pred, 0.975, axis=0),
+        }
+        draws_out[cond] = {"mu0": mu0, "mu1": mu1}
+    mcmc = {
+        "chains": chains,
+        "iter": iterations,
+        "warmup": warmup,
+        "draws": chains * draws,
+        "sampler": sampler,
+        "seed": seed,
+        "divergences": divergences,
+        "rhat_max": float(max(float(rhat["mu0"].max()), float(rhat["mu1"].max()))),
+        "ess_bulk_min": float(min(float(ess["mu0"].min()), float(ess["mu1"].min()))),
+        "sigma0_mean": float(s0.mean()),
+        "sigma1_mean": float(s1.mean()),
+        "sigma2_mean": float(s2.mean()),
+        "sigma_p_mean": float(post["sigma_p"].mean()) if participant_level else None,
+        "gamma_mean": dict(zip(covariates, post["gamma"].mean(axis=(0, 1)).to_numpy().tolist())) if covariates else {},
+        "n_obs": int(len(data)),
+        "n_trials": int(data["trial_id"].nunique()),
+        "compile_seconds": t1 - t0,
+        "sample_seconds": t2 - t1,
+        "priors": {k: list(v) for k, v in PRIORS.items()},
+    }
+    return BayesFit(conditions=list(conditions), summary=summary, mcmc=mcmc, curves=curves, draws=draws_out)

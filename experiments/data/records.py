@@ -1,0 +1,72 @@
+"""One logged tick as a `samples.csv` row (docs/DATA.md): the server and the simulation share it."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from typing import Any
+
+from experiments.data.schema import SAMPLE_COLUMNS, TICK_SECONDS, join_events
+from model.trial import TickRecord
+
+NAN = math.nan
+# Inside a cell, events read in the order they happen within the tick.
+EVENT_ORDER = ("task_start", "resumed", "focus_lost", "focus_gained", "bumped", "reached", "skipped", "paused")
+
+
+def sample_row(
+    rec: TickRecord,
+    *,
+    participant_id: str,
+    trial: int,
+    condition: str,
+    psi: float | None,
+    phase: str,
+    wall_time: float,
+    face_yaw: float | None = None,
+    keys: str = "",
+    extra_events: Iterable[str] = (),
+) -> dict[str, Any]:
+    """The row for `rec`, with `extra_events` (paused, resumed, focus_*, bumped) merged into `event`.
+
+    On familiarization and practice rows `condition`, `psi` and the robot's state are
+    empty (docs/DATA.md); the still robot's pose is still logged in practice.
+    """
+    in_trial = phase == "trial"
+    p, r = rec.participant, rec.robot
+    state = rec.robot_state if in_trial else None
+    est = rec.robot_est if in_trial else None
+    row = {
+        "participant_id": participant_id,
+        "trial": trial if in_trial else 0,
+        "condition": condition if in_trial else "",
+        "psi": (NAN if psi is None else psi) if in_trial else NAN,
+        "phase": phase,
+        "task": rec.task,
+        "target": rec.target,
+        "target_x": rec.target_xy[0],
+        "target_y": rec.target_xy[1],
+        "tick": rec.tick,
+        "t": rec.tick * TICK_SECONDS,
+        "wall_time": wall_time,
+        "px": p.x,
+        "py": p.y,
+        "p_yaw": p.yaw,
+        "p_face_yaw": p.yaw if face_yaw is None else face_yaw,
+        "rx": r.x if r is not None else NAN,
+        "ry": r.y if r is not None else NAN,
+        "r_yaw": r.yaw if r is not None else NAN,
+        "r_c": state[0] if state is not None else NAN,
+        "r_a": state[1] if state is not None else NAN,
+        "est_c": est[0] if est is not None else NAN,
+        "est_a": est[1] if est is not None else NAN,
+        "keys": keys,
+        "event": join_events(e for e in EVENT_ORDER if e in {*extra_events, *rec.events}),
+    }
+    assert tuple(row) == SAMPLE_COLUMNS
+    return row
+
+
+def sample_values(row: dict[str, Any]) -> tuple[Any, ...]:
+    """The row's values in the core column order, empty cells as None (SQL NULL) rather than NaN."""
+    return tuple(None if isinstance(v, float) and math.isnan(v) else v for v in row.values())
