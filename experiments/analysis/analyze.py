@@ -22,9 +22,9 @@ import pandas as pd
 
 from experiments.analysis import bayes, checks, figures, fit_report, repeated, report, secondary, stats
 from experiments.analysis.extras import require_analysis
+from experiments.analysis.primary import paper_fit, primary
 from experiments.data.export import Export, read_export
-from experiments.data.measures import per_trial
-from experiments.data.schema import InputError, is_pole_target, sort_conditions
+from experiments.data.schema import InputError
 from experiments.data.tasks import build_tasks, compare_tasks
 
 FIGURES_DIR = "figures"
@@ -64,41 +64,6 @@ def without_pilots(exp: Export) -> tuple[Export, list[str]]:
 
     return replace(exp, samples=only(exp.samples), tasks=only(exp.tasks), trials=only(exp.trials),
                    participants=only(parts), questionnaire=only(exp.questionnaire)), ids  # fmt: skip
-
-
-def select_tasks(exp: Export, tasks: pd.DataFrame, *, exclude_interrupted: bool) -> tuple[pd.DataFrame, dict[str, Any]]:
-    """Tasks that enter the statistics, and the counts the report always shows.
-
-    Kept: phase ``trial``, trials with status ``done``, tasks reached (not skipped), and,
-    with ``exclude_interrupted``, tasks without a pause.
-    """
-    t = tasks[tasks["phase"] == "trial"]
-    key = ["participant_id", "trial"]
-    done = exp.trials.loc[exp.trials["status"] == "done", key]
-    n_in_export = int(t[key].drop_duplicates().shape[0])
-    t = t.merge(done, on=key, how="inner")
-    reached = t["reached"] == 1
-    kept = t[reached]
-    interrupted = kept["interrupted"] == 1
-    pole = kept["target"].map(is_pole_target).astype(bool)
-    counts = {
-        "n_trials_in_export": n_in_export,
-        "n_trials_analysed": int(t[key].drop_duplicates().shape[0]),
-        "n_trials_not_done": n_in_export - int(t[key].drop_duplicates().shape[0]),
-        "n_tasks_not_reached": int((~reached).sum()),
-        "n_tasks_interrupted": int(interrupted.sum()),
-        "n_pole_interrupted": int((interrupted & pole).sum()),
-        "n_object_interrupted": int((interrupted & ~pole).sum()),
-        "exclude_interrupted": bool(exclude_interrupted),
-    }
-    if exclude_interrupted:
-        kept = kept[~interrupted]
-    if kept.empty:
-        raise InputError("no tasks left to analyse (no completed trial has a reached task)")
-    pole = kept["target"].map(is_pole_target).astype(bool)
-    counts["n_pole_tasks"] = int((pole & kept["a_void"].notna()).sum())
-    counts["n_object_tasks"] = int((~pole).sum())
-    return kept.reset_index(drop=True), counts
 
 
 def _move_into(tmp: Path, out: Path) -> None:
@@ -164,19 +129,12 @@ def run_analysis(
         exp, pilots = without_pilots(exp)
     recomputed = build_tasks(exp.samples)
     compare_tasks(recomputed, exp.tasks)
-    tasks, inclusion = select_tasks(exp, recomputed, exclude_interrupted=exclude_interrupted)
+    core = primary(exp.trials, recomputed, exclude_interrupted=exclude_interrupted)
+    tasks, inclusion, trials, order, avoid, movement = core.tasks, core.inclusion, core.trials, core.order, core.avoid, core.movement
+    pole = core.pole.copy()
     inclusion["n_pilot_participants_left_out"] = len(pilots)
     t_read = time.perf_counter()
 
-    trials = per_trial(tasks)
-    order = sort_conditions(trials["condition"])
-    avoid = stats.compare(trials["a_void"], trials["condition"], order)
-    movement = stats.compare(trials["movement"], trials["condition"], order)
-    pole = tasks[tasks["target"].map(is_pole_target).astype(bool) & tasks["a_void"].notna()].copy()
-    pole["m"] = pole["task"].astype(int)
-    pole["trial_id"] = pole["participant_id"].astype(str) + "/" + pole["trial"].astype(str)
-    if pole.empty:
-        raise InputError("no pole task with a defined a_void is left to analyse")
     say(
         f"export ok: {inclusion['n_trials_analysed']} trials, {inclusion['n_pole_tasks']} pole and "
         f"{inclusion['n_object_tasks']} object tasks, {inclusion['n_tasks_interrupted']} interrupted"
@@ -188,10 +146,7 @@ def run_analysis(
     t_stats = time.perf_counter()
     say(f"Bayesian model: compiling (the first run on a machine takes longest), then {chains} x {iter} iterations")
 
-    fit = bayes.fit(
-        pole[["trial_id", "condition", "m", "a_void"]], order, chains=chains, iterations=iter, warmup=warmup,
-        seed=seed, sampler=sampler, progress=progress,
-    )  # fmt: skip
+    fit = paper_fit(core, chains=chains, iterations=iter, warmup=warmup, seed=seed, sampler=sampler, progress=progress)
     pole["order"] = pole["trial"].astype(int) - 1
     fit_rm = bayes.fit(
         pole[["trial_id", "participant_id", "condition", "m", "a_void", "order"]], order, chains=chains, iterations=iter,

@@ -133,32 +133,28 @@ def simulate_design(participants: int, seed: int, cfg: PowerConfig, learning_rat
 
 def run_one(participants: int, seed: int, cfg: PowerConfig, learning_rate: float = 0.0) -> dict[str, Any]:
     """Simulate and analyse one design, learning rate and seed; its detections and the spreads the smallest detectable effects need."""
-    from experiments.analysis import bayes, repeated, stats
-    from experiments.data.measures import per_trial
-    from experiments.data.schema import is_pole_target, sort_conditions
-    from experiments.data.tasks import build_tasks
-
     t0 = time.perf_counter()
     sim = simulate_design(participants, seed, cfg, learning_rate)
-    tasks = build_tasks(sim["samples"])
-    tasks = tasks[(tasks["phase"] == "trial") & (tasks["reached"] == 1)]
-    trials = per_trial(tasks)
-    order = sort_conditions(trials["condition"])
-    avoid = stats.compare(trials["a_void"], trials["condition"], order)
-    movement = stats.compare(trials["movement"], trials["condition"], order)
-    mixed = repeated.per_trial_mixed(trials, order, "a_void")
-    pole = tasks[tasks["target"].map(is_pole_target).astype(bool) & tasks["a_void"].notna()].copy()
-    pole["m"] = pole["task"].astype(int)
-    pole["trial_id"] = pole["participant_id"].astype(str) + "/" + pole["trial"].astype(str)
-    fit = bayes.fit(pole[["trial_id", "condition", "m", "a_void"]], order, chains=cfg.chains, iterations=cfg.iterations,
-                    warmup=cfg.warmup, seed=seed, cores=1)  # fmt: skip
-    low = fit.summary.get(PAPER_CONDITIONS[0], {})
     return {
         "participants": participants, "seed": seed, "learning_rate": sim["meta"]["config"]["learning_rate"],
-        "detect": detect(avoid, movement, mixed, fit.summary),
-        "avoid_sd_within": _pooled_sd(avoid["by_condition"]), "movement_sd_within": _pooled_sd(movement["by_condition"]),
-        "mu1_sd": (low["mu1_q975"] - low["mu1_q025"]) / 3.92 if low else None,
-        "p_mu1_positive": low.get("p_mu1_positive"), "seconds": time.perf_counter() - t0,
+        **analyse(sim, seed, cfg), "seconds": time.perf_counter() - t0,
+    }  # fmt: skip
+
+
+def analyse(sim: Mapping[str, Any], seed: int, cfg: PowerConfig) -> dict[str, Any]:
+    """One simulated experiment (its samples and trials) analysed as `hai analyze` does: the detections and the spreads."""
+    from experiments.analysis import repeated
+    from experiments.analysis.primary import paper_fit, primary
+    from experiments.data.tasks import build_tasks
+
+    p = primary(sim["trials"], build_tasks(sim["samples"]))
+    mixed = repeated.per_trial_mixed(p.trials, p.order, "a_void")
+    fit = paper_fit(p, chains=cfg.chains, iterations=cfg.iterations, warmup=cfg.warmup, seed=seed, cores=1)
+    low = fit.summary.get(PAPER_CONDITIONS[0], {})
+    return {
+        "detect": detect(p.avoid, p.movement, mixed, fit.summary),
+        "avoid_sd_within": _pooled_sd(p.avoid["by_condition"]), "movement_sd_within": _pooled_sd(p.movement["by_condition"]),
+        "mu1_sd": (low["mu1_q975"] - low["mu1_q025"]) / 3.92 if low else None, "p_mu1_positive": low.get("p_mu1_positive"),
     }  # fmt: skip
 
 

@@ -13,7 +13,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -72,10 +72,6 @@ def add_covariates(pole: pd.DataFrame, tasks: pd.DataFrame) -> pd.DataFrame:
 
 def run_seed(seed: int, cfg: SweepConfig) -> dict[str, Any]:
     """Simulate and analyse one seed; the rows of per_seed.csv for it."""
-    from experiments.analysis import bayes, stats
-    from experiments.data.measures import per_trial
-    from experiments.data.schema import RW, is_pole_target, sort_conditions
-    from experiments.data.tasks import build_tasks
     from experiments.simulation.simulate import POPULATIONS, estimator_options, simulate_frames
 
     t0, cpu0 = time.perf_counter(), time.process_time()
@@ -86,17 +82,28 @@ def run_seed(seed: int, cfg: SweepConfig) -> dict[str, Any]:
         locomotion=cfg.locomotion, learning_rate=cfg.learning_rate,  # type: ignore[arg-type]
     )  # fmt: skip
     t_sim = time.perf_counter()
-    tasks = build_tasks(sim["samples"])
-    tasks = tasks[(tasks["phase"] == "trial") & (tasks["reached"] == 1)]
-    trials = per_trial(tasks)
-    order = sort_conditions(trials["condition"])
-    avoid = stats.compare(trials["a_void"], trials["condition"], order)
-    movement = stats.compare(trials["movement"], trials["condition"], order)
-    pole = tasks[tasks["target"].map(is_pole_target).astype(bool) & tasks["a_void"].notna()].copy()
-    pole["m"] = pole["task"].astype(int)
-    pole["trial_id"] = pole["participant_id"].astype(str) + "/" + pole["trial"].astype(str)
-    fit = bayes.fit(pole[["trial_id", "condition", "m", "a_void"]], order, chains=cfg.chains, iterations=cfg.iterations,
-                    warmup=cfg.warmup, seed=seed, cores=1)  # fmt: skip
+    rows = seed_rows(seed, sim, cfg)
+    # CPU seconds beside wall seconds: on a shared machine the wall time says more about the
+    # neighbours than about the sweep, while the CPU time is what a quiet core would need.
+    return {
+        "seed": seed,
+        "rows": rows,
+        "seconds": time.perf_counter() - t0,
+        "sim_seconds": t_sim - t0,
+        "cpu_seconds": time.process_time() - cpu0,
+    }
+
+
+def seed_rows(seed: int, sim: Mapping[str, pd.DataFrame], cfg: SweepConfig) -> list[dict[str, Any]]:
+    """per_seed.csv's rows of one simulated experiment (its samples and trials), analysed as `hai analyze` does."""
+    from experiments.analysis import bayes
+    from experiments.analysis.primary import paper_fit, primary
+    from experiments.data.schema import RW
+    from experiments.data.tasks import build_tasks
+
+    p = primary(sim["trials"], build_tasks(sim["samples"]))
+    tasks, trials, order, avoid, movement, pole = p.tasks, p.trials, p.order, p.avoid, p.movement, p.pole
+    fit = paper_fit(p, chains=cfg.chains, iterations=cfg.iterations, warmup=cfg.warmup, seed=seed, cores=1)
     cov = None
     if cfg.covariates:
         pc = add_covariates(pole, tasks)
@@ -125,15 +132,7 @@ def run_seed(seed: int, cfg: SweepConfig) -> dict[str, Any]:
             "n_groups": int(trials["participant_id"].nunique()),
             "p_mu1_positive_cov": bc.get("p_mu1_positive"), "mu1_mean_cov": bc.get("mu1_mean"),
         })  # fmt: skip
-    # CPU seconds beside wall seconds: on a shared machine the wall time says more about the
-    # neighbours than about the sweep, while the CPU time is what a quiet core would need.
-    return {
-        "seed": seed,
-        "rows": rows,
-        "seconds": time.perf_counter() - t0,
-        "sim_seconds": t_sim - t0,
-        "cpu_seconds": time.process_time() - cpu0,
-    }
+    return rows
 
 
 def summarise(per_seed: pd.DataFrame, conditions: Sequence[str]) -> dict[str, Any]:

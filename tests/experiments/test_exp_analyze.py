@@ -218,3 +218,30 @@ def test_questionnaire_items_are_tested_like_the_measures(export_copy: Path, tmp
     assert s["anova"]["p"] < 0.01 and len(s["tukey"]) == 6 and "coefficients" in s["mixed"]
     html = (tmp_path / "out" / "report.html").read_text()
     assert "Items by condition" in html and "<code>safety</code>" in html
+
+
+def test_the_sweep_and_the_power_analysis_get_hai_analyzes_numbers_from_the_same_data(small_export: Path, analysed: Path) -> None:
+    """One pipeline (experiments/analysis/primary.py): a seed of `hai simulate sweep` or `power`
+    analysed from the export's tables gives what `hai analyze` wrote for it, with the same MCMC."""
+    from experiments.analysis.analyze import without_pilots
+    from experiments.simulation import power, sweep
+
+    results = json.loads((analysed / "results.json").read_text())
+    exp, _ = without_pilots(read_export(small_export))
+    sim = {"samples": exp.samples, "trials": exp.trials}
+    rows = {r["condition"]: r for r in sweep.seed_rows(3, sim, sweep.SweepConfig(chains=2, iterations=400, warmup=200))}
+    assert sorted(rows) == sorted(results["conditions"]) == sorted(CONDS)
+    tukey = {(t["a"], t["b"]): t for t in results["avoid"]["tukey"]}
+    for c, row in rows.items():
+        assert row["n"] == results["avoid"]["by_condition"][c]["n"]
+        for m in ("avoid", "movement"):
+            assert row[f"{m}_mean"] == pytest.approx(results[m]["by_condition"][c]["mean"], rel=1e-12)
+            assert row[f"{m}_F"] == pytest.approx(results[m]["anova"]["F"], rel=1e-12)
+            assert row[f"{m}_p"] == pytest.approx(results[m]["anova"]["p"], rel=1e-12)
+        if c != "psi=0.001":
+            assert row["avoid_tukey_p_vs_lowest"] == pytest.approx(tukey[("psi=0.001", c)]["p_adj"], rel=1e-12)
+        assert row["p_mu1_positive"] == pytest.approx(results["bayes"][c]["p_mu1_positive"], abs=1e-12)
+        assert row["mu1_mean"] == pytest.approx(results["bayes"][c]["mu1_mean"], rel=1e-9)
+    got = power.analyse(sim, 3, power.PowerConfig(chains=2, iterations=400, warmup=200))
+    assert got["detect"] == power.detect(results["avoid"], results["movement"], results["repeated"]["avoid"], results["bayes"])
+    assert got["p_mu1_positive"] == pytest.approx(results["bayes"]["psi=0.001"]["p_mu1_positive"], abs=1e-12)

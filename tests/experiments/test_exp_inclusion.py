@@ -13,7 +13,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from experiments.analysis.analyze import select_tasks
+from experiments.analysis.primary import select_tasks
 from experiments.data.export import Export, read_export, write_export
 from experiments.data.tasks import build_tasks
 
@@ -59,7 +59,7 @@ def test_tasks_of_a_trial_that_is_not_done_are_left_out_and_counted(mixed_export
     assert (
         tasks[(tasks["participant_id"] == aborted[0]) & (tasks["trial"] == aborted[1]) & (tasks["phase"] == "trial")]["reached"] == 1
     ).all()
-    kept, counts = select_tasks(exp, tasks, exclude_interrupted=False)
+    kept, counts = select_tasks(exp.trials, tasks, exclude_interrupted=False)
     assert not _has(kept, *aborted)
     assert counts["n_trials_in_export"] == 12 and counts["n_trials_analysed"] == 11 and counts["n_trials_not_done"] == 1
     assert set(map(tuple, kept[KEY].drop_duplicates().to_numpy().tolist())) == {
@@ -77,7 +77,7 @@ def test_a_skipped_task_is_left_out_and_counted(mixed_export) -> None:
         & (tasks["phase"] == "trial")
     ]
     assert len(row) == 1 and int(row["reached"].iloc[0]) == 0
-    kept, counts = select_tasks(exp, tasks, exclude_interrupted=False)
+    kept, counts = select_tasks(exp.trials, tasks, exclude_interrupted=False)
     assert not _has(kept, *skipped)
     assert _has(kept, skipped[0], skipped[1], skipped[2] + 1)  # the rest of its trial stays
     assert counts["n_tasks_not_reached"] == 1
@@ -90,9 +90,9 @@ def test_a_skipped_task_is_left_out_and_counted(mixed_export) -> None:
 def test_an_interrupted_task_is_kept_by_default_and_left_out_on_request(mixed_export) -> None:
     exp, _, _, interrupted = mixed_export
     tasks = build_tasks(exp.samples)
-    kept, counts = select_tasks(exp, tasks, exclude_interrupted=False)
+    kept, counts = select_tasks(exp.trials, tasks, exclude_interrupted=False)
     assert _has(kept, *interrupted) and counts["n_tasks_interrupted"] == 1 and counts["n_pole_interrupted"] == 1
-    without, counts_x = select_tasks(exp, tasks, exclude_interrupted=True)
+    without, counts_x = select_tasks(exp.trials, tasks, exclude_interrupted=True)
     assert not _has(without, *interrupted) and len(without) == len(kept) - 1
     assert (
         counts_x["n_tasks_interrupted"] == 1 and counts_x["exclude_interrupted"] and counts_x["n_pole_tasks"] == counts["n_pole_tasks"] - 1
@@ -103,5 +103,5 @@ def test_practice_and_familiarization_never_enter(mixed_export) -> None:
     exp, *_ = mixed_export
     tasks = build_tasks(exp.samples)
     assert (tasks["phase"] == "familiarization").any()
-    kept, _ = select_tasks(exp, tasks, exclude_interrupted=False)
+    kept, _ = select_tasks(exp.trials, tasks, exclude_interrupted=False)
     assert set(kept["phase"]) == {"trial"}
