@@ -7,7 +7,7 @@ one of these models first (the page's websocket messages are in `app.live.wire`)
 from __future__ import annotations
 
 import re
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
@@ -339,7 +339,7 @@ class StudyConfig(_Strict):
         return cls(name=DEFAULT_STUDY, questionnaire=[], consent=False, preflight=False, time_limit_min=None)
 
     def rotation_text(self) -> str:
-        return "; ".join(",".join(c.spec() for c in row) for row in self.rotation)
+        return rotation_text(self.rotation)
 
     def edited(self, changes: dict[str, object]) -> StudyConfig:
         """This study with `changes` (fields of `STUDY_EDITABLE` only), validated as a whole
@@ -353,6 +353,19 @@ class StudyConfig(_Strict):
         """field -> (old, new) for every field that differs."""
         old_d, new_d = self.model_dump(mode="json"), new.model_dump(mode="json")
         return {k: (old_d[k], new_d[k]) for k in new_d if old_d[k] != new_d[k]}
+
+
+def rotation_text(rotation: list[list[Condition]]) -> str:
+    """A rotation as `parse_rotation` reads it."""
+    return "; ".join(",".join(c.spec() for c in row) for row in rotation)
+
+
+def study_defaults() -> dict[str, Any]:
+    """Every field of `StudyConfig` but the name, at its default: what a new study gets unless told
+    otherwise, read by the new-study form and `hai study add` (their one home is the model)."""
+    return {
+        k: f.get_default(call_default_factory=True, validated_data={}) for k, f in StudyConfig.model_fields.items() if not f.is_required()
+    }
 
 
 #: What may change once a study runs: what a participant reads or is judged by, its codes,

@@ -11,6 +11,7 @@ from pydantic import ValidationError
 
 from app.cli.address import links_base
 from app.cli.common import BASE_URL_OPT, CREATE_OPT, DATA_OPT, DB_URL_OPT, fail, human_errors, load_settings, open_store
+from app.schemas import study_defaults
 
 study_app = typer.Typer(help="Create, list, change, pause and close online studies (one link for every participant).", no_args_is_help=True)
 
@@ -22,6 +23,8 @@ STUDY_FLAGS = {
     "time_limit_min": "--time-limit", "consent_text": "--consent-file", "lang": "--lang", "questionnaire": "--questionnaire",
     "status": "the status", "": "the study",
 }  # fmt: skip
+#: `hai study add`'s defaults: the model's (StudyConfig is their one home), never written again here.
+DEFAULTS = study_defaults()
 MIN_FPS_HELP = "preflight: frames per second the field scene must reach, counted over a fixed window once the scene is drawn"
 
 
@@ -33,26 +36,34 @@ def study_add(
         help="rotation rows separated by ';', each a list of conditions, e.g. 'psi=0.001,RW;RW,psi=0.001' "
         "(default: the paper's balanced rotation, 4 rows of 3 trials)",
     ),
-    quota: int | None = typer.Option(None, "--quota", help="participants per rotation row (default: no cap)"),
-    completion_code: str | None = typer.Option(None, "--completion-code", help="default: generated"),
-    no_consent_code: str | None = typer.Option(None, "--no-consent-code", help="default: generated"),
-    screened_out_code: str | None = typer.Option(None, "--screened-out-code", help="default: generated"),
-    redirect_url: str | None = typer.Option(None, "--redirect-url", help="where the end page sends the participant; {code} is replaced"),
-    pilot: bool = typer.Option(False, "--pilot", help="a pilot: kept out of `hai analyze` unless --include-pilot"),
-    lang: str = typer.Option("en", "--lang", help="en or ja (a link's ?lang= overrides it)"),
-    questionnaire: str = typer.Option("paper", "--questionnaire", help="instrument ids, comma-separated: paper, godspeed, rosas, nasa_tlx"),
-    consent_file: Path | None = typer.Option(None, "--consent-file", help="Markdown file with the consent text (default: a generic text)"),
-    no_consent: bool = typer.Option(False, "--no-consent", help="no consent page (consent taken elsewhere)"),
-    no_preflight: bool = typer.Option(False, "--no-preflight", help="no browser check"),
-    min_fps: float = typer.Option(30.0, "--min-fps", help=MIN_FPS_HELP),
-    min_width: int = typer.Option(800, "--min-width", help="preflight: window width in CSS pixels"),
-    min_height: int = typer.Option(450, "--min-height", help="preflight: window height in CSS pixels"),
-    preflight_attempts: int = typer.Option(
-        3, "--preflight-attempts", help="preflight checks a participant may run before a failure screens them out"
+    quota: int | None = typer.Option(DEFAULTS["quota_per_row"], "--quota", help="participants per rotation row (default: no cap)"),
+    completion_code: str | None = typer.Option(DEFAULTS["completion_code"], "--completion-code", help="default: generated"),
+    no_consent_code: str | None = typer.Option(DEFAULTS["no_consent_code"], "--no-consent-code", help="default: generated"),
+    screened_out_code: str | None = typer.Option(DEFAULTS["screened_out_code"], "--screened-out-code", help="default: generated"),
+    redirect_url: str | None = typer.Option(
+        DEFAULTS["redirect_url"], "--redirect-url", help="where the end page sends the participant; {code} is replaced"
     ),
-    time_limit: float | None = typer.Option(60.0, "--time-limit", help="minutes of inactivity after which a participant times out"),
-    no_familiarization: bool = typer.Option(False, "--no-familiarization"),
-    no_practice: bool = typer.Option(False, "--no-practice"),
+    pilot: bool = typer.Option(DEFAULTS["pilot"], "--pilot/--no-pilot", help="a pilot: kept out of `hai analyze` unless --include-pilot"),
+    lang: str = typer.Option(DEFAULTS["lang"], "--lang", help="en or ja (a link's ?lang= overrides it)"),
+    questionnaire: str = typer.Option(
+        ",".join(DEFAULTS["questionnaire"]), "--questionnaire", help="instrument ids, comma-separated: paper, godspeed, rosas, nasa_tlx"
+    ),
+    consent_file: Path | None = typer.Option(None, "--consent-file", help="Markdown file with the consent text (default: a generic text)"),
+    no_consent: bool = typer.Option(not DEFAULTS["consent"], "--no-consent/--consent", help="no consent page (consent taken elsewhere)"),
+    no_preflight: bool = typer.Option(not DEFAULTS["preflight"], "--no-preflight/--preflight", help="no browser check"),
+    min_fps: float = typer.Option(DEFAULTS["min_fps"], "--min-fps", help=MIN_FPS_HELP),
+    min_width: int = typer.Option(DEFAULTS["min_width"], "--min-width", help="preflight: window width in CSS pixels"),
+    min_height: int = typer.Option(DEFAULTS["min_height"], "--min-height", help="preflight: window height in CSS pixels"),
+    preflight_attempts: int = typer.Option(
+        DEFAULTS["preflight_attempts"],
+        "--preflight-attempts",
+        help="preflight checks a participant may run before a failure screens them out",
+    ),
+    time_limit: float | None = typer.Option(
+        DEFAULTS["time_limit_min"], "--time-limit", help="minutes of inactivity after which a participant times out"
+    ),
+    no_familiarization: bool = typer.Option(DEFAULTS["skip_familiarization"], "--no-familiarization/--familiarization"),
+    no_practice: bool = typer.Option(DEFAULTS["skip_practice"], "--no-practice/--practice"),
     data: Path | None = DATA_OPT,
     database_url: str | None = DB_URL_OPT,
     base_url: str | None = BASE_URL_OPT,
@@ -65,7 +76,7 @@ def study_add(
     from experiments.data.schema import InputError
 
     settings = load_settings(data=data, database_url=database_url)
-    consent_text = ""
+    consent_text = DEFAULTS["consent_text"]
     if consent_file is not None:
         try:
             consent_text = consent_file.read_text(encoding="utf-8")
@@ -73,7 +84,7 @@ def study_add(
             fail(f"--consent-file {consent_file}: {e.strerror}")
     try:
         cfg = StudyConfig(
-            name=name, rotation=conditions or "", quota_per_row=quota, completion_code=completion_code,
+            name=name, **({} if conditions is None else {"rotation": conditions}), quota_per_row=quota, completion_code=completion_code,
             no_consent_code=no_consent_code, screened_out_code=screened_out_code, redirect_url=redirect_url, pilot=pilot,
             lang=lang, questionnaire=questionnaire, consent=not no_consent, consent_text=consent_text,
             preflight=not no_preflight, min_fps=min_fps, min_width=min_width, min_height=min_height, preflight_attempts=preflight_attempts,

@@ -9,6 +9,7 @@ POST /admin/studies/{id}/status   open | paused | closed (`hai study open|pause|
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Mapping
 from urllib.parse import quote
 
 from fastapi import APIRouter, Depends, Request
@@ -17,7 +18,7 @@ from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 
 from app.flow import Lifecycle
-from app.schemas import DEFAULT_STUDY, STUDY_EDITABLE, StudyConfig, StudyRecord
+from app.schemas import DEFAULT_STUDY, STUDY_EDITABLE, StudyConfig, StudyRecord, rotation_text, study_defaults
 from app.store import StoreError
 from app.web import deps
 from app.web.forms import FormBodyError, errors_by_field, read_form
@@ -51,13 +52,31 @@ async def studies_page(request: Request) -> Response:
                   warnings=warnings, lifecycles=[str(x) for x in Lifecycle], base_url=deps.base_url(request))  # fmt: skip
 
 
+def form_values(fields: Mapping[str, object]) -> dict[str, str]:
+    """A study's fields as the form writes them: a ticked checkbox "on" (an unticked one absent),
+    the rotation and the questionnaire as text, numbers without trailing zeros, None empty."""
+    out: dict[str, str] = {}
+    for k, v in fields.items():
+        if k in _CHECKBOXES:
+            if v:
+                out[k] = "on"
+        elif k == "rotation":
+            out[k] = rotation_text(v)  # type: ignore[arg-type]
+        elif isinstance(v, list):
+            out[k] = ",".join(v)
+        else:
+            out[k] = "" if v is None else f"{v:g}" if isinstance(v, float) else str(v)
+    return out
+
+
+def new_study_values() -> dict[str, str]:
+    """The new-study form's initial values: the model's defaults (`study_defaults`), not a copy of them."""
+    shown = {*_TEXTS, *_NUMBERS, *_CHECKBOXES}
+    return form_values({k: v for k, v in study_defaults().items() if k in shown})
+
+
 def _form_page(request: Request, status: int = 200, values: dict[str, str] | None = None, errors: dict[str, str] | None = None) -> Response:
-    defaults = StudyConfig(name="x")
-    values = values if values is not None else {
-        "min_fps": f"{defaults.min_fps:g}", "min_width": str(defaults.min_width), "min_height": str(defaults.min_height),
-        "time_limit_min": f"{defaults.time_limit_min:g}", "questionnaire": "paper", "consent": "on", "preflight": "on",
-        "rotation": defaults.rotation_text(), "preflight_attempts": str(defaults.preflight_attempts),
-    }  # fmt: skip
+    values = values if values is not None else new_study_values()
     instruments = [{"id": i.id, "name": next(iter(i.name.values())), "languages": i.languages} for i in bundled().values()]
     return render(request, "admin_study_new.html", status, nav="studies", values=values, errors=errors or {}, instruments=instruments)
 
@@ -131,9 +150,7 @@ def _edit_page(
 ) -> Response:
     c = rec.config
     if values is None:
-        values = {
-            k: "" if v is None else (f"{v:g}" if isinstance(v, float) else str(v)) for k, v in c.model_dump().items() if k in STUDY_EDITABLE
-        }
+        values = form_values({k: v for k, v in c.model_dump().items() if k in STUDY_EDITABLE})
     return render(request, "admin_study_edit.html", status, nav="studies", study=rec, values=values, errors=errors or {})
 
 

@@ -18,6 +18,7 @@ import httpx
 import pytest
 
 from admin_helpers import login, post_form
+from app.web.admin_studies import new_study_values
 from hai_server import ServerProcess
 
 
@@ -96,6 +97,10 @@ def test_study_form_creates_a_study(server: ServerProcess) -> None:
     admin = login(server.base_url, server.admin_token)
     page = admin.get("/admin/studies/new")
     assert page.status_code == 200 and "New study" in page.text
+    shown = new_study_values()  # the model's defaults (tests/web/test_study_defaults.py), as the page must render them
+    assert f'name="questionnaire" value="{shown["questionnaire"]}"' in page.text and shown["questionnaire"] == "paper"
+    assert 'name="consent" checked' in page.text and 'name="preflight" checked' in page.text
+    assert f'name="time_limit_min" type="text" value="{shown["time_limit_min"]}"' in page.text
     r = post_form(admin, "/admin/studies", {"name": "form-1", "rotation": "RW;psi=0.01", "questionnaire": "godspeed",
                                               "lang": "en", "consent": "on", "preflight": "on", "min_fps": "20",
                                               "min_width": "800", "min_height": "450", "time_limit_min": "30",
