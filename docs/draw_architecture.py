@@ -33,7 +33,7 @@ SAYS = {
     "app.store": "persistence only: tables, writer, CAS ops, export",
     "app.flow": "the protocol, pure: decides every move",
     "app (shared)": "settings and records",
-    "experiments": "data format, simulation, analysis",
+    "experiments": "data format, analysis, simulation, fits",
     "model": "the paper's model, pure numpy",
 }
 COLOURS = {"app.flow": "#d9ead3", "model": "#d9ead3", "experiments": "#fce5cd", "app.store": "#cfe2f3", "app.live": "#fff2cc"}

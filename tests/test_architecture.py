@@ -70,6 +70,21 @@ def test_model_imports_nothing_of_ours_and_experiments_only_model() -> None:
             assert {unit_of(d) for d in deps} <= {"model", "experiments"}, m
 
 
+# experiments/ by concern (docs/ARCHITECTURE.md): each subpackage imports only those before it.
+EXPERIMENTS = ("data", "analysis", "simulation", "fitting")
+
+
+def test_each_module_of_experiments_is_in_its_concern_and_imports_only_the_concerns_before_it() -> None:
+    root = REPO / "experiments"
+    assert sorted(p.name for p in root.iterdir() if (p / "__init__.py").exists()) == sorted(EXPERIMENTS)
+    assert [p.name for p in root.glob("*.py")] == ["__init__.py"]
+    for m, deps in G.items():
+        if m.startswith("experiments."):
+            mine = EXPERIMENTS.index(m.split(".")[1])
+            upward = sorted(d for d in deps if d.startswith("experiments.") and EXPERIMENTS.index(d.split(".")[1]) > mine)
+            assert not upward, (m, upward)
+
+
 def test_each_part_imports_only_the_parts_below_it() -> None:
     for unit, deps in UNITS.items():
         if unit in ALLOWED:
@@ -107,13 +122,13 @@ def test_no_file_is_over_450_lines(path: Path) -> None:
     assert n <= MAX_LINES, f"{path.relative_to(REPO)} has {n} lines"
 
 
-def test_every_package_of_app_has_a_small_face() -> None:
-    for pkg in ("flow", "live", "store", "web", "cli", "bench"):
-        init = REPO / "app" / pkg / "__init__.py"
+def test_every_package_of_app_and_experiments_has_a_small_face() -> None:
+    for pkg in ("app/flow", "app/live", "app/store", "app/web", "app/cli", "app/bench", *(f"experiments/{s}" for s in EXPERIMENTS)):
+        init = REPO / pkg / "__init__.py"
         tree = ast.parse(init.read_text())
-        assert ast.get_docstring(tree), f"app/{pkg}/__init__.py says what the package is"
+        assert ast.get_docstring(tree), f"{pkg}/__init__.py says what the package is"
         defs = [n for n in tree.body if isinstance(n, (ast.FunctionDef, ast.ClassDef, ast.AsyncFunctionDef))]
-        assert not defs, f"app/{pkg}/__init__.py only names the package's public parts"
+        assert not defs, f"{pkg}/__init__.py only names the package's public parts"
 
 
 def _test_imports() -> dict[str, set[str]]:

@@ -2,7 +2,7 @@
 
 serve      `hai serve`                       data       `hai participant add|list`, `hai export`
 simulate   `hai simulate figures|experiment` bench      `hai bench model|server|load`
-(`hai analyze` is registered by app.cli.analyze)
+analyze    `hai analyze`                     study      `hai study add|list|show|edit|...`
 """
 
 from app.cli.main import app, main

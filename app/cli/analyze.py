@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import shlex
-import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -91,18 +90,3 @@ def register(app: typer.Typer) -> None:
     """Add the ``analyze`` command to the root CLI."""
     app.command("analyze", help=HELP)(analyze)
 
-
-def main(argv: list[str] | None = None) -> None:
-    """Standalone entry (``python -m app.cli.analyze analyze ...``)."""
-    app = typer.Typer(no_args_is_help=True, add_completion=False)
-
-    @app.callback()
-    def _root() -> None:
-        """hai (analysis commands only)."""
-
-    register(app)
-    app(args=argv if argv is not None else sys.argv[1:])
-
-
-if __name__ == "__main__":
-    main()
