@@ -89,4 +89,3 @@ def analyze(
 def register(app: typer.Typer) -> None:
     """Add the ``analyze`` command to the root CLI."""
     app.command("analyze", help=HELP)(analyze)
-
