@@ -1,3 +1,4 @@
 """The analysis of an export behind ``hai analyze`` (docs/DATA.md, Statistics): ``analyze`` runs it,
-from ``stats``, ``bayes``, ``repeated`` and ``secondary`` to ``figures``, ``report`` (with
-``fit_report``'s section) and ``checks`` (warnings, provenance); ``extras`` names the install extra it needs."""
+``primary`` computes the primary outcomes once (also for the sweep and the power analysis), with
+``stats``, ``bayes``, ``repeated`` and ``secondary``; ``figures``, ``report`` (with ``fit_report``'s
+section) and ``checks`` (warnings, provenance) present it; ``extras`` names the install extra it needs."""
