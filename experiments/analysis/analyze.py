@@ -130,9 +130,9 @@ def run_analysis(
     recomputed = build_tasks(exp.samples)
     compare_tasks(recomputed, exp.tasks)
     core = primary(exp.trials, recomputed, exclude_interrupted=exclude_interrupted)
-    tasks, inclusion, trials, order, avoid, movement = core.tasks, core.inclusion, core.trials, core.order, core.avoid, core.movement
+    tasks, trials, order, avoid, movement = core.tasks, core.trials, core.order, core.avoid, core.movement
     pole = core.pole.copy()
-    inclusion["n_pilot_participants_left_out"] = len(pilots)
+    inclusion = {**core.inclusion, "n_pilot_participants_left_out": len(pilots)}
     t_read = time.perf_counter()
 
     say(
