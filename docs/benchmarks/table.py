@@ -29,8 +29,7 @@ HEADLINE: dict[str, tuple[str, ...]] = {
     "load": ("participants", "views", "lost_rows", "tick_late_ms_p99", "missed_ticks", "periods", "rss_growth_pct",
              "cpu_pct_of_core_per_participant_at_20hz", "participants_within_budget", "breaks_at", "breaks_because", "cpu_ms_per_tick"),
     "attack": ("kind", "missed_ticks_per_walker", "lost_rows", "rss_growth_pct", "ok"),
-    "fit": ("seeds", "participants", "pooled_psi_corr", "pooled_psi_corr_low", "pooled_psi_corr_high", "pooled_c0_corr", "pooled_c0_corr_low",
-            "pooled_c0_corr_high", "pooled_coverage90_psi", "pooled_coverage90_c0", "trials", "psi_corr", "c0_corr", "coverage90_psi", "coverage90_c0"),
+    "fit": ("seeds", "participants", "pooled_psi_corr", "pooled_c0_corr", "pooled_coverage90_psi", "pooled_coverage90_c0"),
     "perception": ("accept_corr", "speed_error_sd"),
 }  # fmt: skip
 MAX_GENERIC = 8

@@ -68,8 +68,9 @@ def _stats(df: pd.DataFrame) -> dict[str, float]:
             "coverage90_psi": round(cover("psi"), 3), "coverage90_c0": round(cover("c0"), 3)}  # fmt: skip
 
 
-def temperature_scan(fits: dict[tuple[str, int], TrialFit], truth: dict[str, ParticipantConfig], settings: FitSettings,
-                     temperatures: list[float]) -> dict[str, Any]:  # fmt: skip
+def temperature_scan(
+    fits: dict[tuple[str, int], TrialFit], truth: dict[str, ParticipantConfig], settings: FitSettings, temperatures: list[float]
+) -> dict[str, Any]:
     """Per T: per-trial and pooled recovery of the fits re-tempered at T; `chosen`: the rule's T."""
     rows = []
     for t in temperatures:

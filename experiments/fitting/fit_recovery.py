@@ -73,8 +73,10 @@ def recovery(seeds: tuple[int, ...] = MEASURE_SEEDS, population: PopulationConfi
             if kept["population"] != key:
                 raise ValueError(f"{path} was fitted with another population; use another cache folder")
             if kept.get("temperature") != temperature:  # a fit with another T is another fit: its intervals differ
-                raise ValueError(f"{path} was fitted with temperature {kept.get('temperature')}, not this fit's {temperature}; "
-                                 "remove it or use another cache folder")  # fmt: skip
+                raise ValueError(
+                    f"{path} was fitted with temperature {kept.get('temperature')}, not this fit's {temperature}; "
+                    "remove it or use another cache folder"
+                )
             fits, pool, secs = pd.DataFrame(kept["trials"]), pd.DataFrame(kept["pooled"]), kept["seconds"]
         else:
             fits, pool, by_trial, secs = _one_seed(seed, population, workers, progress)

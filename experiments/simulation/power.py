@@ -153,9 +153,11 @@ def analyse(sim: Mapping[str, Any], seed: int, cfg: PowerConfig) -> dict[str, An
     low = fit.summary.get(PAPER_CONDITIONS[0], {})
     return {
         "detect": detect(p.avoid, p.movement, mixed, fit.summary),
-        "avoid_sd_within": _pooled_sd(p.avoid["by_condition"]), "movement_sd_within": _pooled_sd(p.movement["by_condition"]),
-        "mu1_sd": (low["mu1_q975"] - low["mu1_q025"]) / 3.92 if low else None, "p_mu1_positive": low.get("p_mu1_positive"),
-    }  # fmt: skip
+        "avoid_sd_within": _pooled_sd(p.avoid["by_condition"]),
+        "movement_sd_within": _pooled_sd(p.movement["by_condition"]),
+        "mu1_sd": (low["mu1_q975"] - low["mu1_q025"]) / 3.92 if low else None,
+        "p_mu1_positive": low.get("p_mu1_positive"),
+    }
 
 
 def _pooled_sd(by: Mapping[str, Mapping[str, Any]]) -> float:
