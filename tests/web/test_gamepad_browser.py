@@ -156,7 +156,10 @@ def test_a_gamepad_walks_and_turns_at_analog_speed(server: ServerProcess, browse
     # pose may lead the logged one is the network's business and tests/web/test_client_kinematics.py's:
     # on a machine this loaded the page draws a few frames a second and its input can reach the
     # server later than the rewind window.)
-    drawn_walk = [r for r in walk if r["drawn_x"] is not None]
+    # The turn after the walk can be drawn before the server hears of it: a row up to the
+    # rewind window before the first row that logs it may show it drawn, so those are left out.
+    settled_walk = walk[: max(0, len(walk) - int(REWIND / DT) - 1)]
+    drawn_walk = [r for r in settled_walk if r["drawn_x"] is not None]
     assert len(drawn_walk) >= 3
     assert drawn_walk[-1]["drawn_x"] - drawn_walk[0]["drawn_x"] > 0.3
     # (Within a millimetre: the page re-predicts from each tick's logged pose, and a report is
