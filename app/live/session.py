@@ -31,6 +31,7 @@ from app.live.rings import Ring
 from app.live.screens import progress_message, screen_message
 from app.live.sync import ClockSync
 from app.live.wire import LiveSnapshot, PoseOut, StatePoint
+from app.settings import Settings
 from app.store import Store
 from experiments.data.schema import SERVER_SAMPLE_COLUMNS
 from model.params import DT
@@ -94,7 +95,7 @@ class LiveSession:
     # The stream's segment: a new one whenever the flow (not the input) sets the pose (a
     # new step, a start or resume), so the page knows to take the server's pose.
     seg: int = 0
-    drawn_wait: float = 0.6
+    drawn_wait: float = Settings.model_fields["drawn_wait"].default  # the runtime passes the server's
     pending: deque[tuple[tuple[int, int], tuple[Any, ...], float]] = dc_field(default_factory=deque)  # (seg, tick), row, held until
     reports: bool = False  # this page reports what it drew (its rows wait for the report)
     drawn_rows: int = 0  # rows that went out with the page's report

@@ -35,25 +35,28 @@ def export(one_trial_export: Path) -> Path:
     return one_trial_export
 
 
+def _replay(export: Path, html: Path, recording: Path, view: str) -> Any:
+    """`hai replay` of sim-001's first trial with a viser recording of one view."""
+    args = [
+        "replay",
+        str(export),
+        "--participant",
+        "sim-001",
+        "--trial",
+        "1",
+        "--out",
+        str(html),
+        "--viser",
+        str(recording),
+        "--view",
+        view,
+    ]
+    return CliRunner().invoke(app, args)
+
+
 def _write(export: Path, tmp: Path, view: str) -> dict[str, Any]:
     out = tmp / f"{view}.viser"
-    r = CliRunner().invoke(
-        app,
-        [
-            "replay",
-            str(export),
-            "--participant",
-            "sim-001",
-            "--trial",
-            "1",
-            "--out",
-            str(tmp / "r.html"),
-            "--viser",
-            str(out),
-            "--view",
-            view,
-        ],
-    )
+    r = _replay(export, tmp / "r.html", out, view)
     assert r.exit_code == 0, r.output
     assert f"wrote {out} (viser scene recording, {view}" in r.output
     return decode(out.read_bytes())
@@ -119,23 +122,7 @@ def decode_and_check(export: Path, tmp: Path, view: str) -> dict[str, Any]:
 
 
 def test_an_unknown_view_is_a_clear_error(export: Path, tmp_path: Path) -> None:
-    r = CliRunner().invoke(
-        app,
-        [
-            "replay",
-            str(export),
-            "--participant",
-            "sim-001",
-            "--trial",
-            "1",
-            "--out",
-            str(tmp_path / "r.html"),
-            "--viser",
-            str(tmp_path / "x.viser"),
-            "--view",
-            "side",
-        ],
-    )
+    r = _replay(export, tmp_path / "r.html", tmp_path / "x.viser", "side")
     assert r.exit_code == 2 and "--view 'side': one of first-person, top-down" in r.output
     assert not (tmp_path / "x.viser").exists()
     r = CliRunner().invoke(
