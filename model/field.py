@@ -19,8 +19,12 @@ def clamp_to_walls(p: XY, field: FieldConfig) -> XY:
 def block(before: XY, after: XY, field: FieldConfig, robot: XY | None = None, robot_radius: float | None = None) -> XY:
     """Where a body that wanted to step `before -> after` ends up: it slides along obstacles."""
     p = clamp_to_walls(after, field)
+    d = field.stop_pole
     for pole in field.poles.values():
-        p = keep_distance(before, p, pole, field.stop_pole)
+        # A pole at least d away along either axis is at least d away: keep_distance would
+        # return p unchanged, so its two square roots are skipped (the avatar's hot path).
+        if abs(p[0] - pole[0]) < d and abs(p[1] - pole[1]) < d:
+            p = keep_distance(before, p, pole, d)
     if robot is not None:
         r = field.stop_robot if robot_radius is None else robot_radius
         p = keep_distance(before, p, robot, r)

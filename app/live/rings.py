@@ -16,30 +16,53 @@ import numpy as np
 
 
 class Ring:
-    """The last `capacity` rows of `width` floats, oldest first when read."""
+    """The last `capacity` rows of `width` floats, oldest first when read.
+
+    Rows wait in a short list and go into the array `BATCH` at a time: one numpy
+    assignment per row was a twentieth of the server's CPU per participant (four rings a
+    tick), and a slice assignment costs little more than one row's."""
+
+    BATCH = 32
 
     def __init__(self, capacity: int, width: int = 1):
         self._shape = (capacity, width)
         self._buf = np.empty((0, width))
         self._next = 0
         self._count = 0
+        self._waiting: list[float | tuple[float, ...]] = []
 
     def append(self, row: float | tuple[float, ...]) -> None:
+        self._waiting.append(row)
+        if len(self._waiting) >= self.BATCH:
+            self._flush()
+
+    def _flush(self) -> None:
+        rows = self._waiting
+        if not rows:
+            return
+        self._waiting = []
         if not len(self._buf):
             # np.full writes every page now: np.zeros would only map them, and RSS would
             # still grow as the ring fills.
             self._buf = np.full(self._shape, np.nan)
-        self._buf[self._next] = row
-        self._next = (self._next + 1) % len(self._buf)
-        self._count = min(self._count + 1, len(self._buf))
+        cap = len(self._buf)
+        block = np.asarray(rows, dtype=float).reshape(len(rows), -1)[-cap:]
+        n = len(block)
+        first = min(n, cap - self._next)
+        self._buf[self._next : self._next + first] = block[:first]
+        self._buf[: n - first] = block[first:]
+        self._next = (self._next + n) % cap
+        self._count = min(self._count + n, cap)
 
     def __len__(self) -> int:
-        return self._count
+        return min(self._count + len(self._waiting), self._shape[0])
 
     def clear(self) -> None:
         self._next = self._count = 0
+        self._waiting = []
 
     def array(self) -> np.ndarray:
+        self._flush()
         if self._count < len(self._buf):
             return self._buf[: self._count]
         return np.roll(self._buf, -self._next, axis=0)
@@ -49,6 +72,7 @@ class Ring:
 
     def quantile(self, q: float) -> float | None:
         """The q-quantile of the first column (nearest rank below), None when empty."""
+        self._flush()
         if not self._count:
             return None
         data = np.sort(self._buf[: self._count, 0])

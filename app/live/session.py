@@ -12,7 +12,6 @@ its report at most `drawn_wait` before it goes to the writer without one.
 from __future__ import annotations
 
 import asyncio
-import json
 import logging
 import math
 import time
@@ -21,6 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field as dc_field
 from typing import TYPE_CHECKING, Any
 
+import msgspec
 from starlette.websockets import WebSocket, WebSocketState
 
 from app.flow import ParticipantFlow, SessionStatus, Step, StepKind, Transition
@@ -101,6 +101,7 @@ class LiveSession:
     drawn_rows: int = 0  # rows that went out with the page's report
     drawn_bad: int = 0  # reports the kinematics cannot explain
     in_flight: int = 0  # messages handed to the socket and not yet written
+    sent_now: int = 0  # messages written at once (`send_now`), without a task
     states_dropped: int = 0  # tick states not sent to a page that stopped reading
     idle_since: float = dc_field(default_factory=time.monotonic)  # the page's last close (or the load)
 
@@ -321,6 +322,9 @@ class LiveSession:
         state, which the next one supersedes) are dropped and counted."""
         if self.key_ws is None:
             return
+        if self.in_flight == 0 and send_now(self.key_ws, msg):
+            self.sent_now += 1
+            return
         if droppable and self.in_flight >= MAX_IN_FLIGHT:
             self.states_dropped += 1
             return
@@ -370,19 +374,34 @@ class LiveSession:
             tick_late_ms_p99=self.lateness_ms.quantile(0.99),
             missed_ticks=self.missed_ticks,
             view_frames=self.states,
+            sent_at_once=self.sent_now,
+            states_dropped=self.states_dropped,
         )
 
 
+# msgspec's encoder: a fifth of json.dumps's time on a state, and NaN as null (json.dumps writes
+# NaN, which the page's JSON.parse refuses).
+_encode = msgspec.json.Encoder().encode
 _PX, _PY = SERVER_SAMPLE_COLUMNS.index("px"), SERVER_SAMPLE_COLUMNS.index("py")
 # A second of the stream: a page further behind than this is not reading.
 MAX_IN_FLIGHT = 20
 _DRAWN_FILLED = SERVER_SAMPLE_COLUMNS.index(DRAWN_COLUMNS[0])
 
 
+def send_now(ws: WebSocket, msg: dict[str, Any]) -> bool:
+    """Write `msg` at once through the server's websocket protocol (`send_text_now` in
+    app/web/wsguard.py), without a task; False: the awaited `send` must take it (the socket
+    is not open or not writable). Only when nothing is in flight, so messages keep their order."""
+    if ws.client_state != WebSocketState.CONNECTED or ws.application_state != WebSocketState.CONNECTED:
+        return False
+    write = getattr(getattr(ws._receive, "__self__", None), "send_text_now", None)  # type: ignore[attr-defined]
+    return write is not None and bool(write(_encode(msg).decode()))
+
+
 async def send(ws: WebSocket, msg: dict[str, Any]) -> None:
     try:
         if ws.client_state == WebSocketState.CONNECTED:
-            await ws.send_text(json.dumps(msg))
+            await ws.send_text(_encode(msg).decode())
     except Exception:  # noqa: BLE001 - a closing socket
         pass
 

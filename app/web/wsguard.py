@@ -30,6 +30,7 @@ import time
 from typing import Any
 
 from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
+from websockets.exceptions import InvalidState
 from websockets.frames import Frame, Opcode
 
 from app.web.netguard import GATE, Gate, refusals
@@ -171,6 +172,31 @@ class GuardedWebSocketProtocol(WebSocketsSansIOProtocol):
             self._over_since = None
         if self._pending:  # the rest in a later turn of the loop, after the others' work
             self._hold(0.0)
+
+    def send_text_now(self, text: str) -> bool:
+        """Write one text message at once, from the loop's own thread, without the ASGI send.
+
+        That send is a chain of five coroutines behind a task of its own: per 50 ms state,
+        a sixth of the server's CPU per participant (`hai bench load --views`). False when
+        only the awaited send may write: the connection is not open, or not writable (the
+        peer stopped reading and the transport's buffer is full), so that the caller's
+        bounded queue, not the transport, holds what waits."""
+        if (
+            not self.writable.is_set()
+            or self.disconnected
+            or self.close_sent
+            or not self.handshake_complete
+            or self.initial_response is not None
+        ):
+            return False
+        if self.transport.is_closing():
+            return False
+        try:
+            self.conn.send_text(text.encode())
+        except InvalidState:
+            return False
+        self.transport.write(b"".join(self.conn.data_to_send()))
+        return True
 
     async def receive(self) -> Any:
         message = await super().receive()

@@ -198,3 +198,21 @@ def test_impossible_drawn_poses_close_the_page_and_leave_the_log_alone(server: S
     start = rows[0]
     assert all(math.hypot(r["px"] - start["px"], r["py"] - start["py"]) < 1e-9 for r in rows)  # no key: nobody moved
     assert server.live(p.id)["status"] != "running"  # the closed page paused the walk
+
+
+def test_a_reading_page_gets_its_messages_written_at_once_and_in_order(server: ServerProcess) -> None:
+    # Each tick's state goes straight to the socket (`send_now`), not through a task and
+    # the ASGI send's coroutines, while the page reads; the order is the ticks'.
+    p = server.add_participant("sent-at-once")
+    page = Page(server, p.path)
+    try:
+        page.running()
+        page.send({"type": "keys", "keys": "W", "t": page.now_ms(), "now": page.now_ms()})
+        time.sleep(1.5)
+        live = server.live(p.id)
+    finally:
+        page.close()
+    assert live["view_frames"] > 20 and live["states_dropped"] == 0
+    assert live["sent_at_once"] >= 0.95 * live["view_frames"], live
+    ticks = [m["tick"] for m in page.messages if m["type"] == "state" and m["tick"] is not None]
+    assert len(ticks) > 20 and ticks == sorted(ticks) and len(set(ticks)) == len(ticks)

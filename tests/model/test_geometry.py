@@ -6,9 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
-from model.field import in_field
-from model.geometry import facing, wrap, wrap_array
+from model.field import block, clamp_to_walls, in_field
+from model.geometry import facing, keep_distance, wrap, wrap_array
 from model.params import FieldConfig
 
 
@@ -57,3 +58,23 @@ def test_keep_distance_pulls_a_step_back_along_the_line_from_the_other_wherever_
     # Already closer than d_min: it may not close in further than it was.
     x, y = keep_distance((1.6, 1.0), (1.7, 1.0), other, 0.6)
     assert math.hypot(x - other[0], y - other[1]) == pytest.approx(0.4)
+
+
+@settings(max_examples=3000, deadline=None)
+@given(
+    pole=st.integers(0, 100),
+    start=st.tuples(st.floats(-0.7, 0.7), st.floats(-0.7, 0.7)),
+    step=st.tuples(st.floats(-0.1, 0.1), st.floats(-0.1, 0.1)),
+)
+def test_block_ends_where_keeping_the_distance_to_every_pole_in_turn_ends(
+    pole: int, start: tuple[float, float], step: tuple[float, float]
+) -> None:
+    # block skips the poles that cannot stop a step; the result is the unskipped walk's, bit for bit.
+    field = FieldConfig()
+    px, py = list(field.poles.values())[pole % len(field.poles)]
+    before = (px + start[0], py + start[1])
+    after = (before[0] + step[0], before[1] + step[1])
+    p = clamp_to_walls(after, field)
+    for other in field.poles.values():
+        p = keep_distance(before, p, other, field.stop_pole)
+    assert block(before, after, field) == clamp_to_walls(p, field)
