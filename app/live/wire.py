@@ -231,5 +231,5 @@ class LiveSnapshot(BaseModel):
     tick_late_ms_p99: float | None = None
     missed_ticks: int = 0
     view_frames: int = Field(0, description="state messages (robot, target, logged pose) streamed to the participant's page so far")
-    sent_at_once: int = Field(0, description="messages written to the page's socket at once, without a task (all but those that waited for a socket that was not writable)")
+    sent_at_once: int = Field(0, description="messages written to the page's socket at once, without a task (not those that waited for it)")
     states_dropped: int = Field(0, description="tick states not sent to a page that stopped reading (the next one supersedes each)")
