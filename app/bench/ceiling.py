@@ -77,6 +77,7 @@ def run_steps(counts: list[int], minutes: float, *, json_out: bool, warmup: floa
         "cpu_ms_per_tick": least["cpu_ms_per_tick"],
         "participants_filling_one_core": full_core,
         "cpu_measured_at_step": least["step"],
+        "rows_in_trials_pct": min(s["rows_in_trials_pct"] for s in steps),
         "steps": [
             {
                 k: s[k]
@@ -91,6 +92,7 @@ def run_steps(counts: list[int], minutes: float, *, json_out: bool, warmup: floa
                     "server_loop_waited_for_cpu_pct",
                     "cpu_pct_of_core_per_participant",
                     "cpu_ms_per_tick",
+                    "rows_in_trials_pct",
                     "rss_mb_end",
                     "load_avg_1m",
                 )

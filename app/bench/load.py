@@ -6,7 +6,8 @@ What it does:
    by `app.bench.harness.BenchServer` (the same one `hai bench server` uses; the server runs
    at nice -10 when permitted, its session's autogroup too, and the simulated participants'
    session at autogroup nice -5: on a shared machine neither waits for other sessions).
-2. N participants (familiarization, then three trials from the balanced rotation) connect
+2. N participants (three trials from the balanced rotation: the robot's model runs then, so
+   the figures are a trial's; no familiarization or practice) connect
    to their key websocket `/p/<token>/ws` and walk: each one steers towards its current
    target (a pole or the robot's object), so tasks are reached and phases progress; after
    a trial it answers the questionnaire over HTTP and reconnects, as the page does; a slot
@@ -101,7 +102,7 @@ async def _drive(srv: BenchServer, n: int, minutes: float, warmup: float, log: A
     walkers = []
     for i in range(n):
         pid = f"load-{i}-0"
-        path = srv.add(pid, conditions=None, familiarization=True)
+        path = srv.add(pid, conditions=None)
         walkers.append(Walker(slot=i, pid=pid, path=path, rng=random.Random(1000 + i), pids=[pid]))
     eyes = Eyes(srv.store.settings.db_path)
     eyes.start()
@@ -235,7 +236,9 @@ def _account(db_path: Path, live: dict[str, dict[str, Any]]) -> dict[str, Any]:
         ).fetchone()
         done = conn.execute("SELECT count(*) FROM phases WHERE status = 'done'").fetchone()[0]
         drawn = conn.execute("SELECT count(*) FROM samples WHERE drawn_x IS NOT NULL").fetchone()[0]
+        in_trials = conn.execute("SELECT count(*) FROM samples WHERE phase = 'trial'").fetchone()[0]
         return {
+            "rows_in_trials": int(in_trials),
             "integrity": integrity,
             "rows_total": int(rows_total),
             "per": per,
@@ -338,6 +341,9 @@ def run_load(
         "running_at_end": got["running_at_end"],
         "rss_mb_max": round(max(v for _, v in got["rss_series"]), 1),
         "rows": acc["rows_total"],
+        # The robot's model (its estimate of the participant above all) runs in trials only:
+        # the CPU figures are a trial's when this is near 100.
+        "rows_in_trials_pct": round(100.0 * acc["rows_in_trials"] / max(1, acc["rows_total"]), 1),
         "writer_rows": writer_rows,
         "writer_errors": (idle.get("writer") or {}).get("errors"),
         "extra_rows": acc["extra_rows"],

@@ -321,7 +321,7 @@ async def walker(w: Walker, ctx: Ctx, ready: asyncio.Event) -> None:
         elif outcome == "end":
             w.participants_done += 1
             w.pid = f"load-{w.slot}-{len(w.pids)}"
-            w.path = await asyncio.to_thread(ctx.srv.add, w.pid, conditions=None, familiarization=True)
+            w.path = await asyncio.to_thread(ctx.srv.add, w.pid, conditions=None)
             w.pids.append(w.pid)
         elif outcome in ("takeover", "refused", "closed"):
             await asyncio.sleep(1.0)

@@ -27,7 +27,7 @@ HEADLINE: dict[str, tuple[str, ...]] = {
     "server": ("tick_late_ms_p99", "missed_ticks", "key_to_pixels_ms_p50", "key_to_pixels_ms_p95", "browser_fps",
                "delayed_minus_direct_ms_p50", "p50_within_one_frame"),
     "load": ("participants", "views", "lost_rows", "tick_late_ms_p99", "missed_ticks", "periods", "rss_growth_pct",
-             "cpu_pct_of_core_per_participant_at_20hz", "participants_within_budget", "breaks_at", "breaks_because", "cpu_ms_per_tick"),
+             "cpu_pct_of_core_per_participant_at_20hz", "participants_within_budget", "breaks_at", "breaks_because", "cpu_ms_per_tick", "rows_in_trials_pct"),
     "attack": ("kind", "missed_ticks_per_walker", "lost_rows", "rss_growth_pct", "ok"),
     "fit": ("seeds", "participants", "pooled_psi_corr", "pooled_c0_corr", "pooled_coverage90_psi", "pooled_coverage90_c0"),
     "perception": ("accept_corr", "speed_error_sd"),

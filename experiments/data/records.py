@@ -69,4 +69,5 @@ def sample_row(
 
 def sample_values(row: dict[str, Any]) -> tuple[Any, ...]:
     """The row's values in the core column order, empty cells as None (SQL NULL) rather than NaN."""
-    return tuple(None if isinstance(v, float) and math.isnan(v) else v for v in row.values())
+    # v != v only for NaN among the cells' types (str, int, float, None); half the time of isinstance + isnan.
+    return tuple([None if v != v else v for v in row.values()])

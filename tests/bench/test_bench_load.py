@@ -76,4 +76,6 @@ def test_bench_load_with_views_answers_every_state_with_a_drawn_report_that_land
     assert out["rows"] > 0 and out["rows_with_drawn"] >= 0.9 * out["rows"], out
     # ... a few ticks to a message, as the page sends them: fewer messages than reports in all.
     assert out["messages_sent"] < out["drawn_sent"], out
+    # What is measured is a trial: the robot's model runs in every row.
+    assert out["rows_in_trials_pct"] == 100.0, out
     assert "server CPU per participant with views" in r.stderr
