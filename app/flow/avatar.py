@@ -103,6 +103,16 @@ def integrate(
     return pose, held
 
 
+class Period(NamedTuple):
+    """The avatar at the end of one tick, and the input the tick's row logs."""
+
+    pose: Pose
+    face_yaw: float  # the face's yaw in the world
+    keys: str  # held for some time during the tick
+    stick: Held  # held at its end
+    bumped: bool  # something stopped the avatar in it
+
+
 @dataclass(frozen=True)
 class Checkpoint:
     """The avatar at a tick boundary, and the robot it was blocked by until the next one."""
@@ -153,11 +163,19 @@ class KeyInput:
         if seq > self.acked:
             self.heard_seqs.append((max(t, self.earliest()), seq))
 
-    def change_keys(self, keys: str, t: float) -> None:
-        self.change(self.current()._replace(keys=keys), t)
+    def key_change(self, keys: str, t: float, seq: int = 0) -> None:
+        """The page's input change `seq` at t: the movement keys now held (a change if they differ)."""
+        now = self.current()
+        if keys != now.keys:
+            self.change(now._replace(keys=keys), t)
+        self.heard(seq, t)
 
-    def change_stick(self, fwd: float, turn: float, t: float) -> None:
-        self.change(self.current()._replace(fwd=fwd, turn=turn), t)
+    def stick_change(self, fwd: float, turn: float, t: float, seq: int = 0) -> None:
+        """The page's input change `seq` at t: the stick now (a change if it moved)."""
+        now = self.current()
+        if (fwd, turn) != (now.fwd, now.turn):
+            self.change(now._replace(fwd=fwd, turn=turn), t)
+        self.heard(seq, t)
 
     def current(self) -> Held:
         return self.events[-1][1] if self.events else self.held
@@ -247,6 +265,15 @@ class KeyInput:
         self.events = [(te, h) for te, h in events if te > self.since]
         self.advance(t, held, rebuilt[-1])
         return pose
+
+    def period(self, pose: Pose, t: float, field: FieldConfig, robot_xy: XY | None, face_offset: float) -> Period:
+        """The tick ending at t, for its row: the keys held during it and the stick at its end,
+        then the avatar walked there from `pose` (`walk`), its face in the world, and whether a
+        wall, a pole or the robot stopped it."""
+        keys, stick = self.held_during(t), self.stick_at(t)
+        bumps: list[float] = []
+        pose = self.walk(pose, t, field, robot_xy, bumps)
+        return Period(pose, face_world(pose.yaw, face_offset), keys, stick, bool(bumps))
 
     def reset(self, t: float) -> None:
         self.held, self.since, self.events, self.last_event = NOTHING, t, [], t

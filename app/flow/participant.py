@@ -25,12 +25,13 @@ from types import MappingProxyType
 from typing import Any, Literal
 
 from app.flow import ops
-from app.flow.avatar import NOTHING, KeyInput, face_world, integrate
-from app.flow.phase import PhaseState, make_phase, restore_phase, sample_row
+from app.flow.avatar import NOTHING, KeyInput, integrate
+from app.flow.phase import PhaseState, make_phase, restore_phase
 from app.flow.plan import Plan, phase_step, plan_of
 from app.flow.steps import END, Lifecycle, PhaseStatus, SessionStatus, Step, StepKind, entry_status, next_step
 from app.schemas import LastSample, ParticipantRecord, ParticipantSnapshot, PreflightResult, StudyConfig
 from app.settings import Settings
+from experiments.data import records
 from model.geometry import Pose, facing
 from model.trial import TickRecord
 
@@ -95,6 +96,8 @@ class TickResult:
     task_ended: bool
     transition: Transition | None  # FINISH or PAUSE, to be accepted
     events: frozenset[str] = frozenset()  # the row's events (the model's and the flow's), not re-read from its cell
+    view: SceneView | None = None  # what the page is to draw after it (`ParticipantFlow.scene`)
+    in_trial: bool = False
 
 
 @dataclass(frozen=True)
@@ -105,6 +108,8 @@ class SceneView:
     face_offset: float
     robot: Pose | None
     target: str | None
+    running: bool = False
+    ack: int = 0  # the page's last input change integrated into `pose` (`KeyInput.acked`)
 
 
 QuestionnaireState = Literal["due", "done", "not due"]
@@ -220,7 +225,7 @@ class ParticipantFlow:
         if self.status is SessionStatus.INSTRUCTIONS and robot is not None:
             home = self.settings.field.home  # shown at home facing the participant, as it will start
             robot = Pose(home[0], home[1], facing(home, (self.pose.x, self.pose.y)))
-        return SceneView(self.view_pose(t), self.face_offset, robot, target)
+        return SceneView(self.view_pose(t), self.face_offset, robot, target, self.status is SessionStatus.RUNNING, self.keys.acked)
 
     def _robot_xy(self) -> tuple[float, float] | None:
         robot = self.phase.run.robot if self.phase is not None else None
@@ -229,15 +234,10 @@ class ParticipantFlow:
     # --- input -----------------------------------------------------------------------------
 
     def key_change(self, keys: str, t: float, seq: int = 0) -> None:
-        if keys != self.keys.current().keys:
-            self.keys.change_keys(keys, t)
-        self.keys.heard(seq, t)
+        self.keys.key_change(keys, t, seq)
 
     def stick_change(self, fwd: float, turn: float, t: float, seq: int = 0) -> None:
-        now = self.keys.current()
-        if (fwd, turn) != (now.fwd, now.turn):
-            self.keys.change_stick(fwd, turn, t)
-        self.keys.heard(seq, t)
+        self.keys.stick_change(fwd, turn, t, seq)
 
     def set_face(self, yaw: float) -> None:
         self.face_offset = yaw
@@ -401,12 +401,9 @@ class ParticipantFlow:
         if ph is None or self.status is not SessionStatus.RUNNING:
             raise IllegalMove(f"no running phase at {self.step} ({self.status})")
         run = ph.run
-        keys_logged = self.keys.held_during(t)
-        stick = self.keys.stick_at(t)
-        bumps: list[float] = []
-        pose = self.keys.walk(self.pose, t, self.settings.field, self._robot_xy(), bumps)
-        bumped = bool(bumps) and not self.bumping
-        self.bumping = bool(bumps)
+        walked = self.keys.period(self.pose, t, self.settings.field, self._robot_xy(), self.face_offset)
+        bumped = walked.bumped and not self.bumping
+        self.bumping = walked.bumped
         pausing = self.pause_requested
         extra = self.pending_events
         self.pending_events = []
@@ -417,13 +414,16 @@ class ParticipantFlow:
             extra.append("bumped")
         if pausing:
             extra.append("paused")
-        rec = run.step(pose)
+        rec = run.step(walked.pose)
         self.pose = rec.participant
-        row = sample_row(self.pid, ph, rec, wall, face_world(self.pose.yaw, self.face_offset), keys_logged, extra, stick)
+        row = records.stored_row(
+            rec, participant_id=self.pid, trial=ph.trial, condition=ph.label, psi=ph.psi, phase=ph.kind, wall_time=wall,
+            face_yaw=walked.face_yaw, keys=walked.keys, extra_events=extra, stick=(walked.stick.fwd, walked.stick.turn),
+        )  # fmt: skip
         ended = "reached" in rec.events or "skipped" in rec.events
         tr = None
         if ended and run.done:
             tr = self._finish(PhaseStatus.DONE, wall, t)
         elif pausing:
             tr = Transition(Move.PAUSE, self.progress, replace(self.progress, status=SessionStatus.PAUSED), (), t)
-        return TickResult(row, rec, ended, tr, frozenset((*rec.events, *extra)))
+        return TickResult(row, rec, ended, tr, frozenset((*rec.events, *extra)), self.scene(None), ph.kind == StepKind.TRIAL)

@@ -1,25 +1,20 @@
-"""One phase under way: model/'s PhaseRun with its robot, and the log rows it produces."""
+"""One phase under way: model/'s PhaseRun with its robot, and what its rows say of it."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field as dc_field
 
 import numpy as np
 
-from app.flow.avatar import NOTHING, Held
 from app.flow.plan import PhasePlan
 from app.flow.steps import StepKind
 from app.schemas import LastSample
 from app.settings import RobotSettings, Settings
-from experiments.data import records
-from experiments.data.schema import SAMPLE_COLUMNS, SAMPLE_LIVE_COLUMNS
 from model.condition import Condition
 from model.geometry import Pose
 from model.protocol import robot_seed
 from model.robots import RobotConfig, StillConfig, make_robot
-from model.trial import PhaseRun, TickRecord
+from model.trial import PhaseRun
 
 
 @dataclass
@@ -29,6 +24,17 @@ class PhaseState:
     plan: PhasePlan
     run: PhaseRun
     resume_pending: bool = False  # the next row carries `resumed`
+    # What every row of the phase logs of it (docs/DATA.md), read once here, not each tick.
+    trial: int = dc_field(init=False)
+    kind: str = dc_field(init=False)
+    label: str = dc_field(init=False)  # the condition's ("" outside a trial)
+    psi: float | None = dc_field(init=False)
+
+    def __post_init__(self) -> None:
+        cond = self.plan.condition
+        self.trial, self.kind = self.plan.step.trial, str(self.plan.step.kind)
+        self.label = cond.label if cond is not None else ""
+        self.psi = cond.psi if cond is not None else None
 
     @property
     def condition(self) -> Condition | None:
@@ -70,44 +76,3 @@ def restore_phase(state: PhaseState, last: LastSample | None) -> None:
         participant=Pose(last.px, last.py, last.p_yaw),
         mid_task=not finished,
     )
-
-
-def sample_row(
-    participant_id: str,
-    phase: PhaseState,
-    rec: TickRecord,
-    wall_time: float,
-    face_world: float,
-    keys: str,
-    extra_events: list[str],
-    stick: Held = NOTHING,
-) -> tuple[Any, ...]:
-    """One stored samples row (docs/DATA.md): the core columns built by the export's own row
-    builder, the stick, and empty cells for what the page drew (`with_drawn` fills them)."""
-    cond = phase.condition
-    step = phase.plan.step
-    row = records.sample_row(
-        rec,
-        participant_id=participant_id,
-        trial=step.trial,
-        condition=cond.label if cond is not None else "",
-        psi=cond.psi if cond is not None else None,
-        phase=str(step.kind),
-        wall_time=wall_time,
-        face_yaw=face_world,
-        keys=keys,
-        extra_events=extra_events,
-    )
-    return (*records.sample_values(row), stick.fwd, stick.turn, *DRAWN_EMPTY)
-
-
-#: Where the page's report goes in a stored row (STORED_SAMPLE_COLUMNS' order).
-DRAWN_COLUMNS = SAMPLE_LIVE_COLUMNS[2:]
-DRAWN_START = len(SAMPLE_COLUMNS) + 2
-DRAWN_EMPTY: tuple[None, ...] = (None,) * len(DRAWN_COLUMNS)
-
-
-def with_drawn(row: tuple[Any, ...], drawn: Sequence[float | None]) -> tuple[Any, ...]:
-    """The row with the page's report of what it drew at the row's time (DRAWN_COLUMNS' order)."""
-    assert len(drawn) == len(DRAWN_COLUMNS)
-    return (*row[:DRAWN_START], *drawn)

@@ -1,10 +1,19 @@
-"""The participant page's websocket: take-over, byte and rate limits, wire messages -> flow input.
+"""The participant page's websocket: take-over, byte and rate limits, the page's clock, wire messages -> flow input.
 
 The page sends held keys and the stick (with its event times), the face yaw, focus
 changes, Start, its answers to the clock probes and what it drew at each tick; each is
 checked against `app.live.wire` and handed to the participant's flow or session. Refused
 messages are counted and answered with an error at most 5 times a second; a page whose
 reports of what it drew the kinematics cannot explain is closed (`CloseCode.BAD_REPORT`).
+
+The page's clock against the server's (`ClockSync`, one per connection): the server
+probes `{"type": "clock", "server": ms}` now and then; the page answers at once with its
+own clock. Of the recent probes, the one with the smallest round trip bounds the offset
+most tightly (as NTP does): its page time lies between the probe's sending and its
+answer's arrival, so the offset's error is at most half that round trip. Every time the
+page stamps (key and stick events) goes on the server's clock with it. The page is
+untrusted: an answer to no probe, a page time that runs backwards or a round trip outside
+(0, MAX_RTT) is refused and counted, and never moves the estimate.
 """
 
 from __future__ import annotations
@@ -12,6 +21,8 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
+from collections import deque
+from dataclasses import dataclass, field as dc_field
 from typing import TYPE_CHECKING, Any
 
 from pydantic import ValidationError
@@ -21,7 +32,6 @@ from app.live.clock import OverBudget, TokenBucket
 from app.live.leases import LeaseBusy
 from app.live.screens import refused_elsewhere, screen_message, taken_over
 from app.live.session import LiveSession, close_flooding, events, send
-from app.live.sync import ClockSync
 from app.live.wire import (
     CLIENT_MESSAGE,
     CLOSE_POLICY,
@@ -59,6 +69,70 @@ YIELD_EVERY = 16
 FIRST_PROBES, PROBE_GAP, PROBE_EVERY = 5, 0.1, 2.0
 # Reports of drawn poses the kinematics cannot explain before the page is closed.
 BAD_REPORTS_CLOSE = 5
+MAX_RTT = 5.0  # s; an answer later than this is a stalled page, not a sample
+KEEP = 8  # recent samples the best is chosen from (a minute at the probe interval)
+MAX_OUTSTANDING = 4
+SLACK = 0.05  # s: what a message may lag beyond half the best round trip (the network's jitter, the loop reading it late)
+
+
+@dataclass
+class ClockSync:
+    samples: deque[tuple[float, float]] = dc_field(default_factory=lambda: deque(maxlen=KEEP))  # (rtt, offset) s
+    outstanding: dict[int, float] = dc_field(default_factory=dict)  # probe's server ms -> monotonic s
+    refused: int = 0
+    _last_page: float = -1.0
+
+    def probe(self, now: float) -> dict[str, object]:
+        """A probe message to send now (monotonic s)."""
+        ms = round(now * 1000.0, 3)
+        self.outstanding[int(ms * 1000)] = now
+        while len(self.outstanding) > MAX_OUTSTANDING:
+            self.outstanding.pop(next(iter(self.outstanding)))
+        return {"type": "clock", "server": ms}
+
+    def answer(self, server_ms: float, page_ms: float, recv: float) -> bool:
+        """The page's answer arrived at `recv`; False if it answers no probe or makes no sense."""
+        sent = self.outstanding.pop(int(round(server_ms, 3) * 1000), None)
+        rtt = recv - sent if sent is not None else -1.0
+        page = page_ms / 1000.0
+        if sent is None or not 0.0 < rtt < MAX_RTT or page < self._last_page:
+            self.refused += 1
+            return False
+        self._last_page = page
+        self.samples.append((rtt, sent + rtt / 2.0 - page))
+        return True
+
+    @property
+    def ready(self) -> bool:
+        return bool(self.samples)
+
+    @property
+    def rtt(self) -> float:
+        """The smallest recent round trip, s (0 before the first sample)."""
+        return min(self.samples)[0] if self.samples else 0.0
+
+    @property
+    def offset(self) -> float:
+        """server clock - page clock, s, from the tightest recent sample."""
+        return min(self.samples)[1] if self.samples else 0.0
+
+    def event_time(self, page_ms: float, send_ms: float, recv: float, max_back: float) -> float:
+        """When an event at page time `page_ms`, sent at `send_ms`, happened on the server's
+        clock: never after it arrived, and never earlier than the page's own delay (sending
+        minus event) plus half the best round trip (the network's one way, when the delays are
+        symmetric; a busy page's late answers only make it larger) and SLACK before, nor more
+        than `max_back`. An offset misjudged by a busy page moves an event by no more. Before
+        the first answer: only the page's own delay between the event and its sending."""
+        if not self.samples:
+            return recv - min(max((send_ms - page_ms) / 1000.0, 0.0), MAX_CLIENT_DELAY)
+        t = page_ms / 1000.0 + self.offset
+        own = min(max((send_ms - page_ms) / 1000.0, 0.0), max_back)
+        back = min(max_back, own + self.rtt / 2.0 + SLACK)
+        return min(max(t, recv - back), recv)
+
+    def message(self) -> dict[str, object]:
+        """What the page needs to map the server's times: the offset and the round trip, ms."""
+        return {"type": "sync", "offset": round(self.offset * 1000.0, 3), "rtt": round(self.rtt * 1000.0, 3)}
 
 
 async def serve_key_socket(runtime: Runtime, ws: WebSocket, record: ParticipantRecord, tab: str = "") -> None:
@@ -94,15 +168,15 @@ async def serve_key_socket(runtime: Runtime, ws: WebSocket, record: ParticipantR
             pass
     s.key_ws = ws
     s.key_tab = tab
-    s.sync = ClockSync()
+    sync = ClockSync()
     s.drawn_bad = 0
     s.reports = False
     events.info("participant %s: page connected at %s", s.pid, s.flow.step.key)
     s.send_screen()
     s.send_state(None)
-    prober = asyncio.get_running_loop().create_task(_probe_clock(s, ws))
+    prober = asyncio.get_running_loop().create_task(_probe_clock(s, ws, sync))
     try:
-        await _receive(runtime, s, ws)
+        await _receive(runtime, s, ws, sync)
     except WebSocketDisconnect:
         pass
     finally:
@@ -116,7 +190,7 @@ async def serve_key_socket(runtime: Runtime, ws: WebSocket, record: ParticipantR
             runtime.pause(s, "the page closed or lost its connection")
 
 
-async def _receive(runtime: Runtime, s: LiveSession, ws: WebSocket) -> None:
+async def _receive(runtime: Runtime, s: LiveSession, ws: WebSocket, sync: ClockSync) -> None:
     settings = runtime.settings
     bucket = TokenBucket(settings.ws_rate_per_s, settings.ws_burst)
     over = OverBudget(settings.ws_close_after_s)
@@ -160,7 +234,7 @@ async def _receive(runtime: Runtime, s: LiveSession, ws: WebSocket) -> None:
                 if s.key_ws is not ws:
                     return
                 try:
-                    _handle(runtime, s, parsed, recv)
+                    _handle(runtime, s, sync, parsed, recv)
                 except _BadReports:
                     events.info("participant %s: page closed: its reports of what it drew are impossible", s.pid)
                     await send(ws, {"type": "error", "reason": "impossible drawn poses: connection closed"})
@@ -174,33 +248,25 @@ async def _receive(runtime: Runtime, s: LiveSession, ws: WebSocket) -> None:
             await send(ws, {"type": "error", "reason": problem, "malformed": s.malformed})
 
 
-async def _probe_clock(s: LiveSession, ws: WebSocket) -> None:
+async def _probe_clock(s: LiveSession, ws: WebSocket, sync: ClockSync) -> None:
     for _ in range(FIRST_PROBES):
-        await send(ws, s.sync.probe(time.monotonic()))
+        await send(ws, sync.probe(time.monotonic()))
         await asyncio.sleep(PROBE_GAP)
     while s.key_ws is ws:
-        await send(ws, s.sync.probe(time.monotonic()))
+        await send(ws, sync.probe(time.monotonic()))
         await asyncio.sleep(PROBE_EVERY)
 
 
-def _event_time(s: LiveSession, t_ms: float, now_ms: float, recv: float, max_back: float) -> float:
-    """When a page event happened, on the server's clock (never after it arrived)."""
-    if s.sync.ready:
-        return s.sync.to_server(t_ms, now_ms, recv, max_back)
-    # Before the clocks are aligned: only the page's own delay between event and sending.
-    return recv - min(max((now_ms - t_ms) / 1000.0, 0.0), MAX_CLIENT_DELAY)
-
-
-def _handle(runtime: Runtime, s: LiveSession, m: Any, recv: float) -> None:
+def _handle(runtime: Runtime, s: LiveSession, sync: ClockSync, m: Any, recv: float) -> None:
     flow = s.flow
     back = runtime.settings.input_rewind
     if isinstance(m, KeysMessage):
-        flow.key_change(m.keys, _event_time(s, m.t, m.now, recv, back), m.seq)
+        flow.key_change(m.keys, sync.event_time(m.t, m.now, recv, back), m.seq)
     elif isinstance(m, StickMessage):
-        flow.stick_change(m.fwd, m.turn, _event_time(s, m.t, m.now, recv, back), m.seq)
+        flow.stick_change(m.fwd, m.turn, sync.event_time(m.t, m.now, recv, back), m.seq)
     elif isinstance(m, ClockMessage):
-        if s.sync.answer(m.server, m.now, recv):
-            s.post(s.sync.message())
+        if sync.answer(m.server, m.now, recv):
+            s.post(sync.message())
     elif isinstance(m, DrawnMessage):
         for report in m.reports:
             if not s.drawn(report, runtime.settings.drawn_max_error):

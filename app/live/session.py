@@ -23,16 +23,15 @@ from typing import TYPE_CHECKING, Any
 
 from starlette.websockets import WebSocket, WebSocketState
 
-from app.flow import ParticipantFlow, SessionStatus, Step, StepKind, Transition
+from app.flow import ParticipantFlow, SceneView, SessionStatus, Step, StepKind, Transition
 from app.flow.avatar import face_world
 from app.flow.ops import RecordTelemetry
-from app.flow.phase import DRAWN_COLUMNS, with_drawn
 from app.live.rings import Ring
 from app.live.screens import progress_message, screen_message
-from app.live.sync import ClockSync
 from app.live.wire import LiveSnapshot, PoseOut, StatePoint
 from app.settings import Settings
 from app.store import Store
+from experiments.data.records import DRAWN_COLUMNS, with_drawn
 from experiments.data.schema import SERVER_SAMPLE_COLUMNS
 from model.params import DT
 
@@ -91,7 +90,6 @@ class LiveSession:
     # A stale lease's pause row (and the tick's transition), held until the lease is known:
     # another server may serve this participant by now (`fence`).
     fenced: tuple[tuple[Any, ...], Transition | None] | None = None
-    sync: ClockSync = dc_field(default_factory=ClockSync)
     # The stream's segment: a new one whenever the flow (not the input) sets the pose (a
     # new step, a start or resume), so the page knows to take the server's pose.
     seg: int = 0
@@ -184,7 +182,7 @@ class LiveSession:
         """One 50 ms period ending at t: the flow's tick, its row to the writer. True when the phase stops."""
         res = self.flow.tick(t, time.time())
         self.hold_row(res.row, res.record.tick)
-        self.send_state(t, res.record.tick)
+        self.send_state(t, res.record.tick, res.view)
         rec = res.record
         for cue in CUES:
             if cue in res.events:  # the same short cue in every condition; the row logs the event
@@ -192,7 +190,7 @@ class LiveSession:
         self.trails.participant.append((rec.participant.x, rec.participant.y))
         if rec.robot is not None:
             self.trails.robot.append((rec.robot.x, rec.robot.y))
-        if rec.robot_state is not None and rec.robot_est is not None and self.flow.step.kind is StepKind.TRIAL:
+        if rec.robot_state is not None and rec.robot_est is not None and res.in_trial:
             self.trails.state.append((rec.tick * DT, *rec.robot_state, *rec.robot_est))
         if res.transition is not None:
             self.task = None  # this tick was the loop's last
@@ -253,12 +251,12 @@ class LiveSession:
 
     # --- the stream to the page and what it drew -------------------------------------------
 
-    def send_state(self, t: float | None, tick: int | None = None) -> None:
+    def send_state(self, t: float | None, tick: int | None = None, view: SceneView | None = None) -> None:
         """What the server decides, for the page to draw: the logged pose (the page takes it at
-        a new segment), the robot and the target; `t` and `tick` are the tick's (None: no tick)."""
+        a new segment), the robot and the target; `t`, `tick` and `view` are the tick's (None: no tick)."""
         if self.key_ws is None:
             return
-        view = self.flow.scene(None)
+        view = view if view is not None else self.flow.scene(None)
         p, r = view.pose, view.robot
         self.states += 1
         self.post({
@@ -266,8 +264,7 @@ class LiveSession:
             "t": round(t * 1000.0, 3) if t is not None else None,
             "pose": [round(p.x, 6), round(p.y, 6), round(p.yaw, 6)], "face": round(view.face_offset, 6),
             "robot": [round(r.x, 6), round(r.y, 6), round(r.yaw, 6)] if r is not None else None,
-            "target": view.target, "running": self.flow.status is SessionStatus.RUNNING,
-            "ack": self.flow.keys.acked,
+            "target": view.target, "running": view.running, "ack": view.ack,
         }, droppable=t is not None)  # fmt: skip
 
     def hold_row(self, row: tuple[Any, ...], tick: int) -> None:

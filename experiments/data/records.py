@@ -1,12 +1,16 @@
-"""One logged tick as a `samples.csv` row (docs/DATA.md): the server and the simulation share it."""
+"""One logged tick as a `samples.csv` row (docs/DATA.md): the server and the simulation share it.
+
+The server stores more of a tick than the core columns: the stick and what the page drew
+(`SAMPLE_LIVE_COLUMNS`); `stored_row` builds that row, `with_drawn` fills the page's cells.
+"""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from typing import Any
 
-from experiments.data.schema import SAMPLE_COLUMNS, TICK_SECONDS, join_events
+from experiments.data.schema import SAMPLE_COLUMNS, SAMPLE_LIVE_COLUMNS, TICK_SECONDS, join_events
 from model.trial import TickRecord
 
 NAN = math.nan
@@ -61,7 +65,7 @@ def sample_row(
         "est_c": est[0] if est is not None else NAN,
         "est_a": est[1] if est is not None else NAN,
         "keys": keys,
-        "event": join_events(e for e in EVENT_ORDER if e in {*extra_events, *rec.events}),
+        "event": join_events([e for e in EVENT_ORDER if e in {*extra_events, *rec.events}]),
     }
     assert tuple(row) == SAMPLE_COLUMNS
     return row
@@ -70,3 +74,28 @@ def sample_row(
 def sample_values(row: dict[str, Any]) -> tuple[Any, ...]:
     """The row's values in the core column order, empty cells as None (SQL NULL) rather than NaN."""
     return tuple(None if isinstance(v, float) and math.isnan(v) else v for v in row.values())
+
+
+#: Where the page's report goes in a stored row (the columns after the core and the stick).
+DRAWN_COLUMNS = SAMPLE_LIVE_COLUMNS[2:]
+DRAWN_START = len(SAMPLE_COLUMNS) + 2
+DRAWN_EMPTY: tuple[None, ...] = (None,) * len(DRAWN_COLUMNS)
+
+
+def stored_row(
+    rec: TickRecord, *, participant_id: str, trial: int, condition: str, psi: float | None, phase: str, wall_time: float,
+    face_yaw: float | None, keys: str, extra_events: Iterable[str], stick: tuple[float, float],
+) -> tuple[Any, ...]:  # fmt: skip
+    """The server's row for `rec`: the core columns (`sample_row`'s, empty cells as None), the
+    stick (fwd, turn), and empty cells for what the page drew (`with_drawn` fills them)."""
+    core = sample_row(
+        rec, participant_id=participant_id, trial=trial, condition=condition, psi=psi, phase=phase, wall_time=wall_time,
+        face_yaw=face_yaw, keys=keys, extra_events=extra_events,
+    )  # fmt: skip
+    return (*sample_values(core), *stick, *DRAWN_EMPTY)
+
+
+def with_drawn(row: tuple[Any, ...], drawn: Sequence[float | None]) -> tuple[Any, ...]:
+    """The row with the page's report of what it drew at the row's time (DRAWN_COLUMNS' order)."""
+    assert len(drawn) == len(DRAWN_COLUMNS)
+    return (*row[:DRAWN_START], *drawn)

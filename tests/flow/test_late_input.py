@@ -71,7 +71,7 @@ def test_a_stick_walks_at_its_fraction_of_the_keyboard_speed() -> None:
 
 
 def test_the_flow_integrates_a_stick_and_logs_it() -> None:
-    from app.flow.phase import DRAWN_START
+    from experiments.data.records import DRAWN_START
 
     flow, clock = fresh(), Clock()
     start(flow, clock)

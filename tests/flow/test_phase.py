@@ -7,13 +7,23 @@ import math
 import numpy as np
 
 from app.flow import make_phase, restore_phase
-from app.flow.phase import sample_row
+from app.flow.phase import PhaseState
 from app.schemas import LastSample
+from experiments.data.records import stored_row
 from experiments.data.schema import SERVER_SAMPLE_COLUMNS
 from flows import FAM, SETTINGS, plan_for, trial
 from model.geometry import Pose
+from model.trial import TickRecord
 
 START = Pose(*SETTINGS.field.start)
+
+
+def sample_row(pid: str, ph: PhaseState, rec: TickRecord, wall: float, face: float, keys: str, extra: list[str]) -> tuple[object, ...]:
+    """The row the flow's tick stores for `rec` in phase `ph` (`ParticipantFlow.tick`)."""
+    return stored_row(
+        rec, participant_id=pid, trial=ph.trial, condition=ph.label, psi=ph.psi, phase=ph.kind, wall_time=wall,
+        face_yaw=face, keys=keys, extra_events=extra, stick=(0.0, 0.0),
+    )  # fmt: skip
 
 
 def test_rows_have_the_spec_columns_and_empty_robot_state_outside_trials() -> None:

@@ -151,6 +151,7 @@ def _groups(calls: list[Call], marker: tuple[str, str], start: tuple[str, str]) 
 class Walk:
     parts: list[tuple[str, list[Call]]]
     steps: list[tuple[str, str]] = field(default_factory=list)  # (from, to) nodes
+    calls: list[str] = field(default_factory=list)  # each step's call, "caller -> callee" functions
     model_files: set[str] = field(default_factory=set)
 
     def __post_init__(self) -> None:
@@ -158,22 +159,25 @@ class Walk:
         prev = PAGE_START[0]
         for a, b in zip(PAGE_START, PAGE_START[1:]):
             self.steps.append((a, b))
+            self.calls.append("keydown -> integrate (the page's own view)")
         prev = PAGE_START[-1]
-        for _, calls in self.parts:
+        for part, calls in self.parts:
             first = True
             for c in calls:
                 chain = c.stack if first else c.stack[-2:]
                 if first:  # how the part is reached: from the page (a message) or from the loop itself
-                    if chain[0][0] != prev:
-                        self.steps.append((prev, chain[0][0]))
+                    self.steps.append((prev, chain[0][0]))
+                    self.calls.append(f"{part}: {chain[0][1]}")
                     first = False
                 for (fa, na), (fb, nb) in zip(chain, chain[1:]):
                     if fa == fb or ((fa, na), (fb, nb)) in seen_edges:
                         continue
                     seen_edges.add(((fa, na), (fb, nb)))
                     self.steps.append((fa, fb))
+                    self.calls.append(f"{na} -> {nb}")
             prev = calls[0].stack[0][0] if calls else prev
         self.steps.append((prev, PAGE_END[0]))
+        self.calls.append("the state drawn (onState)")
 
     @property
     def visits(self) -> list[str]:
@@ -190,10 +194,10 @@ class Walk:
     def report(self) -> str:
         lines = []
         seen: set[str] = set()
-        for v in self.visits:
-            mark = "  (return)" if v in seen else ""
+        for v, call in zip(self.visits, ["keydown", *self.calls]):
+            mark = " (return)" if v in seen else ""
             seen.add(v)
-            lines.append(f"  {v}{mark}")
+            lines.append(f"  {v + mark:45} {call}")
         lines.append(f"files entered: {len(self.files)}, returns to a file already left: {self.returns}")
         lines.append(f"model/ (one node) ran: {', '.join(sorted(self.model_files))}")
         return "\n".join(lines)
