@@ -1,6 +1,6 @@
 """The live side: keeps time, sockets and views, and carries out what the flow returns.
 
-One asyncio loop runs every participant's drift-free 20 Hz ticker (`ticker`), their key
+One asyncio loop runs every participant's drift-free 20 Hz ticker (`session`), their key
 websocket (`keysocket`) and 3D view (`view`, through `proxy` to viser). No database call
 runs on that loop: a participant is read once in a worker thread when they load
 (`runtime`), and rows and operations go to the store's writer thread.

@@ -1,4 +1,4 @@
-"""Keeping time on the event loop: waiting for a deadline, tick slots, and a rate limiter."""
+"""Keeping time on the event loop: waiting for a deadline, tick slots, every tick's lateness, and a rate limiter."""
 
 from __future__ import annotations
 
@@ -6,7 +6,9 @@ import asyncio
 import math
 import time
 from collections.abc import Iterable
+from dataclasses import dataclass, field
 
+from app.live.rings import TICK_LATE_BOUNDS_MS, CountingRing
 from model.params import DT
 
 SLOTS = 50  # 1 ms slots of the 50 ms period: 5 ms slots (10) saved 14 % CPU at 100 participants but made tick lateness p99 14 ms
@@ -45,6 +47,20 @@ def free_slot(now: float, running_starts: Iterable[float]) -> float:
     here = int(now / width) % SLOTS
     best = min(range(SLOTS), key=lambda b: (used[b], (b - here) % SLOTS))
     return (math.floor(now / width) + (best - here) % SLOTS) * width + 0.0005
+
+
+@dataclass
+class TickStats:
+    """Every tick's lateness on this server (`hai bench server` reads and resets it)."""
+
+    lateness_ms: CountingRing = field(default_factory=lambda: CountingRing(500_000, TICK_LATE_BOUNDS_MS))
+    missed: int = 0
+    ticks: int = 0
+
+    def reset(self) -> None:
+        self.lateness_ms.clear()
+        self.missed = 0
+        self.ticks = 0
 
 
 class TokenBucket:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from bisect import bisect_left
 from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -78,3 +79,23 @@ class CountingRing(Ring):
         self.bucket_counts[bisect_left(self.bounds, value)] += 1
         self.count += 1
         self.total += value
+
+
+@dataclass
+class Trails:
+    """The monitor's last ~60 s, one entry per tick, in fixed memory."""
+
+    maxlen: int
+    participant: Ring = field(init=False)
+    robot: Ring = field(init=False)
+    state: Ring = field(init=False)  # t, c, a, est_c, est_a
+
+    def __post_init__(self) -> None:
+        self.participant = Ring(self.maxlen, 2)
+        self.robot = Ring(self.maxlen, 2)
+        self.state = Ring(self.maxlen, 5)
+
+    def clear(self) -> None:
+        self.participant.clear()
+        self.robot.clear()
+        self.state.clear()

@@ -15,11 +15,11 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 from app.flow import IllegalMove, Move, ParticipantFlow, SessionStatus, Transition
-from app.live.clock import ConnectLimiter, free_slot
+from app.live.clock import ConnectLimiter, TickStats, free_slot
 from app.live.leases import Leases
+from app.live.rings import Trails
 from app.live.screens import ended, taken_over
-from app.live.session import LiveSession, Trails, events, send
-from app.live.ticker import TickStats, run_ticker
+from app.live.session import LiveSession, events, send
 from app.live.wire import CloseCode, LiveSnapshot
 from app.schemas import PreflightResult
 from app.settings import Settings
@@ -236,7 +236,7 @@ class Runtime:
             t0 = free_slot(now, (o.started_mono for o in self.sessions.values() if o.ticking))
             s.started_mono = t0
             assert self.loop is not None
-            s.task = self.loop.create_task(run_ticker(s, t0, self.tick_stats), name=f"tick-{s.pid}")
+            s.task = self.loop.create_task(s.run(t0, self.tick_stats), name=f"tick-{s.pid}")
 
         s.carry_out(tr, begin)
         return True

@@ -1,4 +1,5 @@
-"""One participant on this server: their flow and page; carries out what the flow returns.
+"""One participant on this server: their flow and page, their phase's 20 Hz loop (`run`);
+carries out what the flow returns.
 
 Everything here runs on the server's asyncio loop, so a session needs no locks. The only
 store calls are the writer's `append` and `submit`, which queue and return at once.
@@ -26,7 +27,8 @@ from starlette.websockets import WebSocket, WebSocketState
 from app.flow import ParticipantFlow, SceneView, SessionStatus, Step, StepKind, Transition
 from app.flow.avatar import face_world
 from app.flow.ops import RecordTelemetry
-from app.live.rings import Ring
+from app.live.clock import TickStats, sleep_until
+from app.live.rings import Ring, Trails
 from app.live.screens import progress_message, screen_message
 from app.live.wire import LiveSnapshot, PoseOut, StatePoint
 from app.settings import Settings
@@ -46,26 +48,6 @@ log = logging.getLogger(__name__)
 #: One line per thing an experimenter would want in the server's log (never a token):
 #: connections, starts, pauses, resumes, task and phase ends, aborts, skips, questionnaires.
 events = logging.getLogger("app.events")
-
-
-@dataclass
-class Trails:
-    """The monitor's last ~60 s, one entry per tick, in fixed memory."""
-
-    maxlen: int
-    participant: Ring = dc_field(init=False)
-    robot: Ring = dc_field(init=False)
-    state: Ring = dc_field(init=False)  # t, c, a, est_c, est_a
-
-    def __post_init__(self) -> None:
-        self.participant = Ring(self.maxlen, 2)
-        self.robot = Ring(self.maxlen, 2)
-        self.state = Ring(self.maxlen, 5)
-
-    def clear(self) -> None:
-        self.participant.clear()
-        self.robot.clear()
-        self.state.clear()
 
 
 @dataclass
@@ -177,6 +159,45 @@ class LiveSession:
         self.seg += 1  # a new step, a start or a resume: the pose is the flow's, not the input's
         self.send_screen()
         self.send_state(None)
+
+    async def run(self, t0: float, stats: TickStats) -> None:
+        """The running phase's drift-free 20 Hz loop (deadline = t0 + k * 50 ms), until it stops.
+
+        A tick's lateness is its actual start minus its deadline; a period the loop misses
+        entirely is skipped, not caught up, and leaves a gap in ``tick``."""
+        k = 0
+        try:
+            while True:
+                deadline = t0 + k * DT
+                if deadline > time.monotonic():
+                    await sleep_until(deadline)
+                now = time.monotonic()
+                if not self.lease_valid():
+                    log.error("participant %s: this server's lease is stale; pausing, the pause row held back", self.pid)
+                    self.fence(deadline)
+                    return
+                late = now - deadline
+                if late >= DT:
+                    # Whole periods missed: not caught up, they leave a gap in `tick`.
+                    n = int(late // DT)
+                    k += n
+                    deadline += n * DT
+                    late = now - deadline
+                    self.flow.skip_periods(n)
+                    self.missed_ticks += n
+                    stats.missed += n
+                self.lateness_ms.append(late * 1000.0)
+                stats.lateness_ms.append(late * 1000.0)
+                stats.ticks += 1
+                ended = self.tick(deadline)
+                k += 1
+                if ended:
+                    return
+        except asyncio.CancelledError:
+            raise
+        except Exception:
+            log.exception("participant %s: tick loop failed; pausing", self.pid)
+            self.halt()
 
     def tick(self, t: float) -> bool:
         """One 50 ms period ending at t: the flow's tick, its row to the writer. True when the phase stops."""

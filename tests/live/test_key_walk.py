@@ -8,7 +8,7 @@ from pathlib import Path
 from walk import REPO, trace
 
 #: The bound docs/ARCHITECTURE.md states ("A key press, from the browser to the log").
-MAX_FILES, MAX_RETURNS = 18, 26
+MAX_FILES, MAX_RETURNS = 15, 14
 
 
 def test_the_key_press_walk_enters_few_files_and_returns_to_few(tmp_path: Path) -> None:
@@ -19,5 +19,5 @@ def test_the_key_press_walk_enters_few_files_and_returns_to_few(tmp_path: Path) 
     assert "model/trial.py" in walk.model_files and "model/field.py" in walk.model_files
     assert len(walk.files) <= MAX_FILES and walk.returns <= MAX_RETURNS, walk.report()
     doc = (REPO / "docs" / "ARCHITECTURE.md").read_text()
-    stated = re.search(r"enters (\d+) files with (\d+) returns", doc)
+    stated = re.search(r"enters\s+(\d+)\s+files\s+with\s+(\d+)\s+returns", doc)
     assert stated is not None and (int(stated[1]), int(stated[2])) == (MAX_FILES, MAX_RETURNS), "docs/ARCHITECTURE.md states another bound"

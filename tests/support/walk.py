@@ -8,7 +8,7 @@ experiments/, model/) with the stack of our frames under it. The walk is then cu
 the record, in the order it happened:
 
 1. the key message: `keysocket._handle` of the `keys` message (and its validation before it);
-2. the next tick: the ticker's loop up to and through `LiveSession.tick`;
+2. the next tick: the session's loop (`LiveSession.run`) up to and through `LiveSession.tick`;
 3. the view: the task that sends that tick's `state` to the page;
 4. the page's report of what it drew at that tick (`_handle` of the `drawn` message);
 5. the commit of that tick's row (the writer thread's `_take` and `_commit`).
@@ -129,7 +129,7 @@ def _trimmed(c: Call, start: tuple[str, str]) -> Call | None:
 
 def _groups(calls: list[Call], marker: tuple[str, str], start: tuple[str, str]) -> list[list[Call]]:
     """The calls under each call of `marker` (a synchronous function), with the calls under
-    `start` since the previous one (what led up to it: the ticker's wait, the writer's take)."""
+    `start` since the previous one (what led up to it: the loop's wait, the writer's take)."""
     out: list[list[Call]] = []
     lead: list[Call] = []
     for raw in calls:
@@ -250,7 +250,7 @@ def cut(calls: list[Call]) -> Walk:
     keysocket = "app/live/keysocket.py"
     messages = _groups(calls, (keysocket, "_handle"), (keysocket, "_receive"))
     key = next(g for g in messages if _kind(g) == "KeysMessage")
-    ticks = _groups(calls, ("app/live/session.py", "tick"), ("app/live/ticker.py", "run_ticker"))
+    ticks = _groups(calls, ("app/live/session.py", "tick"), ("app/live/session.py", "run"))
     tick = next(g for g in ticks if _marker(g, "tick").seq > _marker(key, "_handle").seq)
     t0 = _marker(tick, "tick").seq
     sends = [c for c in calls if c.stack[0][1] == "_send"]
