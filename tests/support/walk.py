@@ -15,13 +15,15 @@ the record, in the order it happened:
 
 Counting: a step is a call from one of our files into another; the same call (same
 caller function, same callee function) made again (a loop, a second row) is one step.
-The files a step enters are the files entered; a step into a file the walk has entered
-before is a return to a file already left (a caller continuing after its callee has
-returned is not a step). `model/` is one node: the paper's model, a pure library entered
-through `PhaseRun.step` and `move_avatar`, whose inside is its own (docs/MODEL.md); the
-model files it runs are listed apart. The page's side (participant.js, kinematics.js,
-and the state back in participant.js) cannot be profiled from here: it is `PAGE_STEPS`,
-counted with the rest.
+Each part also begins with a step into the file where it starts (from the page, the
+loop's timer or the writer's thread). The files a step enters are the files entered; a
+step into a file the walk has entered before is a return to a file already left (a caller
+continuing after its callee has returned is not a step). `model/` is one node: the
+paper's model, a pure library entered through `PhaseRun.step` and `move_avatar`, whose
+inside (the robot's estimate and choice) is the model's structure, not the server's; the
+model files it runs are listed apart. The page's side cannot be profiled from here: it is
+`PAGE_START` (the keydown and the page's own view) and `PAGE_END` (the state drawn),
+read from static/client/ and counted with the rest.
 
     .venv/bin/python tests/support/walk.py     # prints the walk and its count
 """
@@ -203,7 +205,23 @@ class Walk:
         return "\n".join(lines)
 
 
-def trace(data_dir: Path) -> Walk:
+class LateTick(Exception):
+    """The tick after the key press missed whole periods (a loaded machine): not the usual walk."""
+
+
+def trace(data_dir: Path, attempts: int = 3) -> Walk:
+    """The walk of one key press on a server whose ticks keep time (tried again, in a fresh
+    folder, if the traced tick came so late that it skipped periods)."""
+    for i in range(attempts):
+        try:
+            return _trace(data_dir / str(i))
+        except LateTick:
+            if i == attempts - 1:
+                raise
+    raise AssertionError("unreachable")
+
+
+def _trace(data_dir: Path) -> Walk:
     """Run a server and a scripted page, trace one key press, and cut its walk from the record."""
     from hai_wsclient import KeyClient
     from inproc_server import InProcessServer
@@ -252,6 +270,8 @@ def cut(calls: list[Call]) -> Walk:
     key = next(g for g in messages if _kind(g) == "KeysMessage")
     ticks = _groups(calls, ("app/live/session.py", "tick"), ("app/live/session.py", "run"))
     tick = next(g for g in ticks if _marker(g, "tick").seq > _marker(key, "_handle").seq)
+    if any(c.stack[-1][1] == "skip_periods" for c in tick):
+        raise LateTick()
     t0 = _marker(tick, "tick").seq
     sends = [c for c in calls if c.stack[0][1] == "_send"]
     first = next(c for c in sends if c.seq > t0 and c.stack[-1][1] == "_send" and c.extra[0] == "state")
