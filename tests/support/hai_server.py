@@ -6,6 +6,7 @@ import json
 import os
 import random
 import shlex
+import shutil
 import signal
 import socket
 import sqlite3
@@ -33,9 +34,13 @@ def niced_chromium(folder: Path, chromium: str) -> Path:
     Software WebGL keeps both cores of the test machine busy; at equal priority it
     delays the server's 20 Hz loop by tens of ms. In a lab the participant's browser
     runs on its own computer, so this keeps the test about the server.
+
+    As root, Chromium raises its GPU and compositor threads back to nice -8 (above every test
+    process, next to the server), undoing the nice: setpriv drops the capability for it.
     """
     path = folder / "chromium"
-    path.write_text(f'#!/bin/sh\nexec nice -n 15 {shlex.quote(chromium)} "$@"\n')
+    keep_low = "setpriv --bounding-set -sys_nice --inh-caps -sys_nice " if os.geteuid() == 0 and shutil.which("setpriv") else ""
+    path.write_text(f'#!/bin/sh\nexec {keep_low}nice -n 15 {shlex.quote(chromium)} "$@"\n')
     path.chmod(0o755)
     return path
 
