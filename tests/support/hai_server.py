@@ -29,18 +29,20 @@ ADMIN_TOKEN = "test-admin-token-0123456789abcdef"
 
 
 def niced_chromium(folder: Path, chromium: str) -> Path:
-    """A launcher running Chromium at a lower CPU priority than the server under test.
+    """A launcher running Chromium below the server under test.
 
     Software WebGL keeps both cores of the test machine busy; at equal priority it
     delays the server's 20 Hz loop by tens of ms. In a lab the participant's browser
-    runs on its own computer, so this keeps the test about the server.
-
-    As root, Chromium raises its GPU and compositor threads back to nice -8 (above every test
-    process, next to the server), undoing the nice: setpriv drops the capability for it.
+    runs on its own computer, so this keeps the test about the server. As root the server
+    runs at nice -10 (`_raise_priority`) and Chromium at 0, level with the test processes:
+    setpriv drops CAP_SYS_NICE, with which Chromium raised its GPU and compositor threads
+    to -8, beside the server (a nice of 15 did not hold either: it reset most threads to 0).
+    Not root, the server cannot rise, so Chromium goes down to 15.
     """
     path = folder / "chromium"
-    keep_low = "setpriv --bounding-set -sys_nice --inh-caps -sys_nice " if os.geteuid() == 0 and shutil.which("setpriv") else ""
-    path.write_text(f'#!/bin/sh\nexec {keep_low}nice -n 15 {shlex.quote(chromium)} "$@"\n')
+    root = os.geteuid() == 0 and shutil.which("setpriv")
+    lower = "setpriv --bounding-set -sys_nice --inh-caps -sys_nice" if root else "nice -n 15"
+    path.write_text(f'#!/bin/sh\nexec {lower} {shlex.quote(chromium)} "$@"\n')
     path.chmod(0o755)
     return path
 
