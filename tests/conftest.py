@@ -72,8 +72,14 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     worker = os.environ.get("PYTEST_XDIST_WORKER")
     if worker and os.environ.get(GROUPS_ENV):
         groups = {item.nodeid: _xdist_group(item, str(Path(item.path).resolve().relative_to(TESTS))) for item in items}
-        # The two browser lanes are the longest groups: first, so that no worker waits for them at the end.
-        items.sort(key=lambda it: 0 if groups[it.nodeid].startswith("browser") else 1)
+        # The longest groups first, so that no worker is left with a long one at the end while
+        # the others idle: by the last run's times (pytest's cache), else by the markers.
+        last = config.cache.get(DURATIONS_KEY, {}) if config.cache is not None else {}
+        cost: dict[str, float] = {}
+        for item in items:
+            cost[groups[item.nodeid]] = cost.get(groups[item.nodeid], 0.0) + last.get(item.nodeid, _guess_seconds(item))
+        first = {g: i for i, g in reversed(list(enumerate(groups[it.nodeid] for it in items)))}
+        items.sort(key=lambda it: (-cost[groups[it.nodeid]], first[groups[it.nodeid]]))
         out = Path(os.environ[GROUPS_ENV]) / f"{worker}.json"
         out.with_suffix(".tmp").write_text(json.dumps(groups))
         out.with_suffix(".tmp").replace(out)
@@ -85,6 +91,28 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 GROUPS_ENV = "HAI_TEST_XDIST_GROUPS"
 
 
+#: pytest's cache key of each test's last duration (setup, call and teardown), for the order above.
+DURATIONS_KEY = "hai/durations"
+_durations: dict[str, float] = {}
+
+
+def _guess_seconds(item: pytest.Item) -> float:
+    """A test's time when the cache has none (a fresh clone): browser and slow tests take seconds."""
+    if any(item.get_closest_marker(m) for m in ("browser", "slow")):
+        return 10.0
+    return 0.2 if item.get_closest_marker("fast") else 2.0
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    if not os.environ.get("PYTEST_XDIST_WORKER"):  # the controller (or a plain run) hears every worker's reports
+        _durations[report.nodeid] = _durations.get(report.nodeid, 0.0) + report.duration
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    if _durations and session.config.cache is not None and not os.environ.get("PYTEST_XDIST_WORKER"):
+        session.config.cache.set(DURATIONS_KEY, {**session.config.cache.get(DURATIONS_KEY, {}), **_durations})
+
+
 def pytest_configure(config: pytest.Config) -> None:
     if not os.environ.get("PYTEST_XDIST_WORKER") and getattr(config.option, "numprocesses", None):
         os.environ[GROUPS_ENV] = tempfile.mkdtemp(prefix="hai-xdist-groups-")  # the workers, started later, inherit it
@@ -93,6 +121,8 @@ def pytest_configure(config: pytest.Config) -> None:
 def pytest_xdist_make_scheduler(config: pytest.Config, log: Any) -> Any:
     """Load scheduling by `_xdist_group`: each group's tests on one worker, in order."""
     from xdist.scheduler import LoadScopeScheduling
+
+    config.option.loadscopereorder = False  # keep the order the workers collected: the longest groups first
 
     class ByGroup(LoadScopeScheduling):  # type: ignore[misc]
         groups: dict[str, str] = {}
@@ -204,6 +234,17 @@ def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
             yield b
         finally:
             b.close()
+
+
+@pytest.fixture(autouse=True)
+def _close_pages(request: pytest.FixtureRequest) -> Iterator[None]:
+    """A page a browser test leaves open keeps drawing (software WebGL) for the rest of the
+    worker's session, taking CPU from every later test's server: each test's contexts close
+    after it."""
+    b = request.getfixturevalue("browser") if "browser" in request.fixturenames else None
+    yield
+    for ctx in b.contexts if b is not None else ():
+        ctx.close()
 
 
 @pytest.fixture(scope="session")
