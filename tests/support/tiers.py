@@ -5,9 +5,11 @@
     python tests/support/tiers.py -- ARGS    # plain pytest with ARGS (`make test ARGS=...`)
 
 The fast tier (tests marked ``fast`` by tests/conftest.py) is pure CPU: it runs on every
-core (pytest-xdist). The rest waits on servers, browsers and PostgreSQL in real time; its
-workers are set by `REST_WORKERS` (default 1, serial: under 3 workers on the loaded test machine 8+ real-time tests failed, not yet looked at). The last line is the whole
-suite's count, "suite: N passed, N failed", which CI reads.
+core (pytest-xdist; `FAST_WORKERS`, default auto). The rest waits on servers, browsers and
+PostgreSQL in real time, so more workers than cores help: `REST_WORKERS`, default 3 (1 runs
+it serially). tests/conftest.py keeps a file's tests on one worker and the browser tests in
+two lanes, and starts the longest groups first. The last line is the whole suite's count,
+"suite: N passed, N failed", which CI reads.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ REPO = Path(__file__).resolve().parents[2]
 #: Targets of issue 25 on the 2-core test machine, in seconds.
 FAST_TARGET_S, WHOLE_TARGET_S = 180, 600
 FAST_WORKERS = os.environ.get("FAST_WORKERS", "auto")
-REST_WORKERS = os.environ.get("REST_WORKERS", "1")
+REST_WORKERS = os.environ.get("REST_WORKERS", "3")
 
 
 @dataclass
@@ -53,7 +55,7 @@ def _pytest(name: str, args: list[str], junit: Path) -> Run:
 
 
 def _workers(n: str) -> list[str]:
-    # loadgroup: the groups tests/conftest.py gives (a file; all browser tests) stay on one worker.
+    # loadgroup: the groups tests/conftest.py gives (a file; a browser lane) stay on one worker.
     return [] if n in ("0", "1") else ["-n", n, "--dist", "loadgroup"]
 
 
