@@ -74,7 +74,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         groups = {item.nodeid: _xdist_group(item, str(Path(item.path).resolve().relative_to(TESTS))) for item in items}
         # The longest groups first, so that no worker is left with a long one at the end while
         # the others idle: by the last run's times (pytest's cache), else by the markers.
-        last = config.cache.get(DURATIONS_KEY, {}) if config.cache is not None else {}
+        cache = getattr(config, "cache", None)  # None under -p no:cacheprovider
+        last = cache.get(DURATIONS_KEY, {}) if cache is not None else {}
         cost: dict[str, float] = {}
         for item in items:
             cost[groups[item.nodeid]] = cost.get(groups[item.nodeid], 0.0) + last.get(item.nodeid, _guess_seconds(item))
@@ -109,8 +110,9 @@ def pytest_runtest_logreport(report: pytest.TestReport) -> None:
 
 
 def pytest_sessionfinish(session: pytest.Session) -> None:
-    if _durations and session.config.cache is not None and not os.environ.get("PYTEST_XDIST_WORKER"):
-        session.config.cache.set(DURATIONS_KEY, {**session.config.cache.get(DURATIONS_KEY, {}), **_durations})
+    cache = getattr(session.config, "cache", None)
+    if _durations and cache is not None and not os.environ.get("PYTEST_XDIST_WORKER"):
+        cache.set(DURATIONS_KEY, {**cache.get(DURATIONS_KEY, {}), **_durations})
 
 
 def pytest_configure(config: pytest.Config) -> None:
