@@ -133,7 +133,9 @@ def test_pseudonymised_export_drops_platform_ids_and_free_text(server: ServerPro
     codebook = {(r["file"], r["variable"]) for r in csv.DictReader(open(shared / "codebook.csv", encoding="utf-8"))}
     assert ("participants.csv", "lifecycle") in codebook and ("trials.csv", "fps_p5") in codebook
     # The experimenter page's checkbox gives the same.
-    r = httpx.get(server.base_url + "/admin/export.zip?pseudonymise=1", headers={"Authorization": f"Bearer {server.admin_token}"})
+    # An export is built in a fresh worker process at nice +10 (seconds on a busy machine): httpx's 5 s default is not the behaviour here.
+    auth = {"Authorization": f"Bearer {server.admin_token}"}
+    r = httpx.get(server.base_url + "/admin/export.zip?pseudonymise=1", headers=auth, timeout=60)
     zf = zipfile.ZipFile(io.BytesIO(r.content))
     parts = zf.read(next(n for n in zf.namelist() if n.endswith("/participants.csv"))).decode()
     assert "pp-share-1" not in parts and "open day" not in parts
