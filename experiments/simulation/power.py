@@ -89,7 +89,9 @@ def wilson(k: int, n: int, z: float = float(scipy.stats.norm.ppf(0.975))) -> tup
     p = k / n
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    # The interval holds k / n; in floats its end can miss it by an ulp (80 of 80 gave a high of
+    # 0.9999999999999999, and the power figure's error bar below its point failed to draw).
+    return (min(p, max(0.0, centre - half)), max(p, min(1.0, centre + half)))
 
 
 def _above_all(pairs: Sequence[Mapping[str, Any]], top: str, others: Sequence[str], p_key: str, sign: float) -> bool:

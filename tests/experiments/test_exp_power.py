@@ -23,6 +23,13 @@ def test_wilson_interval_is_statsmodels(k: int, n: int) -> None:
     assert power.wilson(k, n) == pytest.approx(proportion_confint(k, n, method="wilson"), abs=1e-9)
 
 
+@pytest.mark.parametrize("n", [1, 7, 50, 80, 1000])
+def test_wilson_interval_holds_its_share_at_every_count(n: int) -> None:
+    for k in range(n + 1):
+        low, high = power.wilson(k, n)
+        assert 0.0 <= low <= k / n <= high <= 1.0, (k, n, low, high)
+
+
 def test_normal_power_of_the_anova_matches_the_noncentral_f() -> None:
     means, sds, counts = [0.30, 0.25, 0.22, 0.20], [0.07] * 4, [12, 12, 12, 12]
     n, k = sum(counts), 4
