@@ -103,10 +103,6 @@ class ClockSync:
         return True
 
     @property
-    def ready(self) -> bool:
-        return bool(self.samples)
-
-    @property
     def rtt(self) -> float:
         """The smallest recent round trip, s (0 before the first sample)."""
         return min(self.samples)[0] if self.samples else 0.0

@@ -412,8 +412,13 @@ def send_now(ws: WebSocket, msg: dict[str, Any]) -> bool:
     is not open or not writable). Only when nothing is in flight, so messages keep their order."""
     if ws.client_state != WebSocketState.CONNECTED or ws.application_state != WebSocketState.CONNECTED:
         return False
-    write = getattr(getattr(ws._receive, "__self__", None), "send_text_now", None)  # type: ignore[attr-defined]
-    return write is not None and bool(write(_encode(msg).decode()))
+    write = getattr(_protocol(ws), "send_text_now", None)
+    return write is not None and bool(write(_encode(msg)))
+
+
+def _protocol(ws: WebSocket) -> Any:
+    """uvicorn's websocket protocol behind `ws` (the ASGI receive callable's owner), or None."""
+    return getattr(ws._receive, "__self__", None)  # type: ignore[attr-defined]
 
 
 async def send(ws: WebSocket, msg: dict[str, Any]) -> None:
@@ -438,6 +443,6 @@ async def close_flooding(ws: WebSocket, code: int) -> None:
         await ws.close(code)
     except Exception:  # noqa: BLE001 - already closing
         pass
-    transport = getattr(getattr(ws._receive, "__self__", None), "transport", None)  # type: ignore[attr-defined]
+    transport = getattr(_protocol(ws), "transport", None)
     if transport is not None:
         transport.close()

@@ -173,8 +173,8 @@ class GuardedWebSocketProtocol(WebSocketsSansIOProtocol):
         if self._pending:  # the rest in a later turn of the loop, after the others' work
             self._hold(0.0)
 
-    def send_text_now(self, text: str) -> bool:
-        """Write one text message at once, from the loop's own thread, without the ASGI send.
+    def send_text_now(self, data: bytes) -> bool:
+        """Write one text message (`data`, UTF-8) at once, from the loop's own thread, without the ASGI send.
 
         That send is a chain of five coroutines behind a task of its own: per 50 ms state,
         a sixth of the server's CPU per participant (`hai bench load --views`). False when
@@ -192,7 +192,7 @@ class GuardedWebSocketProtocol(WebSocketsSansIOProtocol):
         if self.transport.is_closing():
             return False
         try:
-            self.conn.send_text(text.encode())
+            self.conn.send_text(data)
         except InvalidState:
             return False
         self.transport.write(b"".join(self.conn.data_to_send()))
