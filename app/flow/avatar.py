@@ -111,6 +111,7 @@ class Period(NamedTuple):
     keys: str  # held for some time during the tick
     stick: Held  # held at its end
     bumped: bool  # something stopped the avatar in it
+    late: bool = False  # a change stamped before the tick was put where it happened (a rewind)
 
 
 @dataclass(frozen=True)
@@ -239,16 +240,17 @@ class KeyInput:
             self.acked = max(self.acked, *done)
             self.heard_seqs = [(te, seq) for te, seq in self.heard_seqs if te > t1]
 
-    def walk(self, pose: Pose, t: float, field: FieldConfig, robot_xy: XY | None, bumps: list[float]) -> Pose:
+    def walk(self, pose: Pose, t: float, field: FieldConfig, robot_xy: XY | None, bumps: list[float]) -> tuple[Pose, bool]:
         """The avatar at the end of the tick ending at t, from `pose` at `since`; a change that
         arrived late (stamped before this tick) is put where it happened, re-integrating the
-        ticks since from the checkpoint before it, each with the robot that blocked it then."""
+        ticks since from the checkpoint before it, each with the robot that blocked it then.
+        The flag says whether it did (the tick's step is then not one tick's walking)."""
         start = Checkpoint(self.since, pose, self.held, robot_xy)
         cp = self.rewind_from()
         if cp is None:
             pose, held = integrate(pose, self.held, self.events, self.since, t, field, robot_xy, bumps)
             self.advance(t, held, start)
-            return pose
+            return pose, False
         events = self.replay_events(cp)
         segments = [c for c in self.history if c.t >= cp.t] + [start]
         pose, held = cp.pose, cp.held
@@ -264,7 +266,7 @@ class KeyInput:
         self.applied = [(te, h) for te, h in events if te <= self.since]
         self.events = [(te, h) for te, h in events if te > self.since]
         self.advance(t, held, rebuilt[-1])
-        return pose
+        return pose, True
 
     def period(self, pose: Pose, t: float, field: FieldConfig, robot_xy: XY | None, face_offset: float) -> Period:
         """The tick ending at t, for its row: the keys held during it and the stick at its end,
@@ -272,8 +274,8 @@ class KeyInput:
         wall, a pole or the robot stopped it."""
         keys, stick = self.held_during(t), self.stick_at(t)
         bumps: list[float] = []
-        pose = self.walk(pose, t, field, robot_xy, bumps)
-        return Period(pose, face_world(pose.yaw, face_offset), keys, stick, bool(bumps))
+        pose, late = self.walk(pose, t, field, robot_xy, bumps)
+        return Period(pose, face_world(pose.yaw, face_offset), keys, stick, bool(bumps), late)
 
     def reset(self, t: float) -> None:
         self.held, self.since, self.events, self.last_event = NOTHING, t, [], t

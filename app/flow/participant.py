@@ -410,6 +410,8 @@ class ParticipantFlow:
         if ph.resume_pending:
             extra.insert(0, "resumed")
             ph.resume_pending = False
+        if walked.late:
+            extra.append("late_input")
         if bumped:
             extra.append("bumped")
         if pausing:

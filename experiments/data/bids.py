@@ -196,6 +196,7 @@ def write_bids(root: Path, *, samples: pd.DataFrame, trials: pd.DataFrame, parti
                 "paused": "last sample before a pause (disconnection or server down)", "resumed": "first sample after a pause",
                 "focus_lost": "the participant's page lost keyboard focus", "focus_gained": "it got focus back",
                 "skipped": "the experimenter skipped the task",
+                "late_input": "an input change reached the server after the sample before was logged: this sample puts it where it happened, so its step is not one tick's walking",
                 "bumped": "the participant walked into a wall, a pole or the robot (the page's neutral cue)"}},
             "task": {"Description": "task number within the trial (1..10)"},
             "target": {"Description": "pole:K (pole index K) or object (the object the robot holds)"},

@@ -15,7 +15,7 @@ from model.trial import TickRecord
 
 NAN = math.nan
 # Inside a cell, events read in the order they happen within the tick.
-EVENT_ORDER = ("task_start", "resumed", "focus_lost", "focus_gained", "bumped", "reached", "skipped", "paused")
+EVENT_ORDER = ("task_start", "resumed", "focus_lost", "focus_gained", "late_input", "bumped", "reached", "skipped", "paused")
 
 
 def sample_row(

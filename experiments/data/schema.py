@@ -34,6 +34,9 @@ MIN_FRAME_MOVE = 1e-3
 #: FieldConfig.stop_robot); the navigation metrics call reaching it a collision.
 COLLISION_DISTANCE: float = FieldConfig.model_fields["stop_robot"].default
 
+#: The events a row's `event` cell may hold (`;`-joined; docs/DATA.md says what each means).
+EVENTS: tuple[str, ...] = ("task_start", "reached", "paused", "resumed", "focus_lost", "focus_gained", "skipped", "bumped", "late_input")
+
 #: Hall (1966) proxemic zones, upper bounds in metres (as in HuNavSim's evaluator).
 ZONES: dict[str, float] = {"intimate": 0.45, "personal": 1.2, "social": 3.6}
 
@@ -127,7 +130,7 @@ FILES: dict[str, tuple[Column, ...]] = {
         _c("est_c", "number", "Model robot's estimate of the participant's c; empty for RW and outside trials"),
         _c("est_a", "number", "Model robot's estimate of the participant's a; empty for RW and outside trials"),
         _c("keys", "string", "Held movement keys (arrows count as their letters)", allowed="letters of WASD in that order, empty when none", pattern="W?A?S?D?"),
-        _c("event", "string", "Events of this tick", allowed="empty or ;-separated from task_start, reached, paused, resumed, focus_lost, focus_gained, skipped, bumped"),
+        _c("event", "string", "Events of this tick", allowed="empty or ;-separated from " + ", ".join(EVENTS)),
         # What the participant's page did and showed (the server's rows; empty in simulations).
         _c("stick_fwd", "number", "Analog stick (gamepad, treadmill, headset controller) forward at the tick's end, as a fraction of the walking speed (back: of the backward speed); 0 without a stick", lo=-1, hi=1, spec=False),
         _c("stick_turn", "number", "Analog stick turning at the tick's end, as a fraction of the turning speed, positive to the left", lo=-1, hi=1, spec=False),
@@ -265,7 +268,6 @@ REQUIRED_FLOAT_COLUMNS: dict[str, tuple[str, ...]] = {name: _names(name, type_="
 #: String columns that must not be empty.
 REQUIRED_STRING_COLUMNS: dict[str, tuple[str, ...]] = {name: _names(name, type_="string", required=True) for name in FILES}
 
-EVENTS: tuple[str, ...] = ("task_start", "reached", "paused", "resumed", "focus_lost", "focus_gained", "skipped", "bumped")
 EVENT_SEPARATOR = ";"
 KEY_ORDER = "WASD"
 #: The random walker's label: the control condition, the reference level of the statistics.

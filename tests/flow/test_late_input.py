@@ -82,3 +82,27 @@ def test_the_flow_integrates_a_stick_and_logs_it() -> None:
     assert rows[-1][DRAWN_START - 2 : DRAWN_START] == (0.5, 0.0)  # stick_fwd, stick_turn
     pose, _ = integrate(flow.pose, Held(fwd=0.5), [], 0.0, 1.0, F, None)
     assert pose.x - flow.pose.x == pytest.approx(0.5 * F.walk_speed, abs=1e-9)
+
+
+def test_a_tap_that_arrives_after_its_row_marks_the_row_that_puts_it_back() -> None:
+    # W is held; inside one tick the participant lets go and presses again (a tap), and both
+    # changes reach the server after that tick's row was logged. That row walked the whole
+    # 50 ms; the next one puts the gap where it happened, so its step is short by the gap and
+    # it says so (`late_input`), which a step-length analysis needs to leave such rows out.
+    from experiments.data.schema import SERVER_SAMPLE_COLUMNS
+
+    ev = SERVER_SAMPLE_COLUMNS.index("event")
+    flow, clock = fresh(), Clock()
+    start(flow, clock)
+    t0 = clock.mono
+    flow.key_change("W", t0 + 0.001)
+    rows = [flow.tick(*clock.tick()).row for _ in range(10)]
+    tap = clock.mono - 0.04  # inside the tick just logged
+    flow.key_change("", tap)
+    flow.key_change("W", tap + 0.02)
+    rows += [flow.tick(*clock.tick()).row for _ in range(5)]
+    events = [r[ev] for r in rows]
+    assert "late_input" in events[10] and not any("late_input" in e for e in events[:10] + events[11:])
+    xs = [r[SERVER_SAMPLE_COLUMNS.index("px")] for r in rows]
+    assert xs[10] - xs[9] == pytest.approx(F.walk_speed * (0.05 - 0.02), abs=1e-9)
+    assert xs[11] - xs[10] == pytest.approx(F.walk_speed * 0.05, abs=1e-9)

@@ -217,13 +217,15 @@ def test_a_trial_in_the_browser(server: ServerProcess, browser: Any, tmp_path: P
 
     # The participant moved as the keys demand: one tick with W held the whole period
     # is 1.2 m/s * 50 ms along the body yaw (unless something blocked), A turns at 90 deg/s.
-    # Rows next to a key change are left out: a change that reached the server after the
-    # tick it happened in is put back where it happened (app/flow/avatar.py), so the row
-    # after it also carries what the late arrival had missed (a few mm on loopback).
+    # Rows next to a key change are left out, and so is a row marked `late_input`: a change
+    # that reached the server after the tick it happened in is put back where it happened
+    # (app/flow/avatar.py), so the row after it also carries what the late arrival had
+    # missed (a few mm on loopback), even when the keys column could not show the change (a
+    # tap inside one tick).
     full_steps = 0
     for prev, a, b in zip(rows, rows[1:], rows[2:]):
-        if b["tick"] != a["tick"] + 1 or not prev["keys"] == a["keys"] == b["keys"]:
-            continue  # across a missed period (counted above), or at a key change
+        if b["tick"] != a["tick"] + 1 or not prev["keys"] == a["keys"] == b["keys"] or "late_input" in b["event"]:
+            continue  # across a missed period (counted above), at a key change, or a late one
         step = math.hypot(b["px"] - a["px"], b["py"] - a["py"])
         dyaw = wrap(b["p_yaw"] - a["p_yaw"])
         keys = b["keys"]  # held at some time during the 50 ms ending at row b
