@@ -96,13 +96,18 @@ class Runtime:
         n = 0
         for s in idle:
             if self.sessions.get(s.pid) is s and s.idle(time.monotonic(), after):
-                await self.leases.let_go(s.pid, lambda pid=s.pid: self.sessions.pop(pid, None))
+                await self.leases.let_go(s.pid, lambda pid=s.pid: self._drop_idle(pid))
                 n += 1
         if n:
-            self.evicted += n
             _give_back_memory()
             log.info("evicted %d idle session(s) from memory (no page for %.0f s); %d loaded", n, after, len(self.sessions))
         return n
+
+    def _drop_idle(self, pid: str) -> None:
+        # Counted as it leaves memory: releasing a shared lease awaits the database after
+        # this, and the monitor's stats must not read a session gone but not yet counted.
+        if self.sessions.pop(pid, None) is not None:
+            self.evicted += 1
 
     def follow_storage(self, state: str) -> None:
         if state == self.storage:
