@@ -176,7 +176,10 @@ def power(
         for d in summary["designs"]:
             typer.echo(
                 f"{d['participants']:>12}  {d['learning_rate']:>8g}  "
-                + "  ".join(f"{d[h]['power']:5.2f} [{d[h]['low']:.2f}, {d[h]['high']:.2f}]" for h in HYPOTHESES)
+                + "  ".join(
+                    f"{d[h]['power']:5.2f} [{d[h]['low']:.2f}, {d[h]['high']:.2f}]" if d[h]["seeds"] else f"{'no run has it':>18}"
+                    for h in HYPOTHESES
+                )
             )
         pn = summary["paper_normal"]
         typer.echo(

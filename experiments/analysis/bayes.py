@@ -26,6 +26,12 @@ participant p(i)'s trials share an intercept u_p:
 
 and trial order enters as the covariate ``order`` (the trial's number minus 1).
 
+With ``spreads_by_condition`` each condition has its own sigma0_c, sigma1_c and sigma2_c
+(same priors). The paper shares them; a condition whose trials are noisier than the others'
+then borrows their smaller spreads, and its mu1 comes out too sure (docs/reproduction/POWER.md:
+at learning rate 0, psi=0.001's P(mu1 > 0) spreads over seeds as if its posterior were about
+half as wide as it should be).
+
 Non-centred: beta0_i = mu0_c + sigma0 * z0_i, beta1_i = mu1_c + sigma1 * z1_i with
 z ~ Normal(0, 1), which avoids the funnel when sigma1 is small (it is, for slopes).
 
@@ -94,7 +100,13 @@ def _import_pymc():
     return az, pm
 
 
-def build_model(data: pd.DataFrame, conditions: Sequence[str], covariates: Sequence[str] = (), participant_level: bool = False):
+def build_model(
+    data: pd.DataFrame,
+    conditions: Sequence[str],
+    covariates: Sequence[str] = (),
+    participant_level: bool = False,
+    spreads_by_condition: bool = False,
+):
     """The PyMC model. ``data`` columns: trial_id, condition, m, a_void (pole tasks only), the covariates,
     and participant_id with ``participant_level``."""
     _, pm = _import_pymc()
@@ -111,9 +123,12 @@ def build_model(data: pd.DataFrame, conditions: Sequence[str], covariates: Seque
     with pm.Model(coords=coords) as model:
         mu0 = pm.Normal("mu0", PRIORS["mu0"][1], PRIORS["mu0"][2], dims="condition")
         mu1 = pm.Normal("mu1", PRIORS["mu1"][1], PRIORS["mu1"][2], dims="condition")
-        sigma0 = pm.HalfNormal("sigma0", PRIORS["sigma0"][1])
-        sigma1 = pm.HalfNormal("sigma1", PRIORS["sigma1"][1])
-        sigma2 = pm.HalfNormal("sigma2", PRIORS["sigma2"][1])
+        dims = {"dims": "condition"} if spreads_by_condition else {}
+        sigma0 = pm.HalfNormal("sigma0", PRIORS["sigma0"][1], **dims)
+        sigma1 = pm.HalfNormal("sigma1", PRIORS["sigma1"][1], **dims)
+        sigma2 = pm.HalfNormal("sigma2", PRIORS["sigma2"][1], **dims)
+        if spreads_by_condition:  # each trial's (and each observation's) condition picks its spread
+            sigma0, sigma1, sigma2 = sigma0[ci], sigma1[ci], sigma2[ci][trial_idx]
         z0 = pm.Normal("z0", 0.0, 1.0, dims="trial")
         z1 = pm.Normal("z1", 0.0, 1.0, dims="trial")
         beta0 = mu0[ci] + sigma0 * z0
@@ -148,6 +163,7 @@ def fit(
     covariates: Sequence[str] = (),
     cores: int | None = None,
     participant_level: bool = False,
+    spreads_by_condition: bool = False,
 ) -> BayesFit:
     """Sample the posterior and summarise it per condition (``cores``: default one per chain)."""
     check_mcmc_settings(chains, iterations, warmup)
@@ -160,7 +176,7 @@ def fit(
     draws = iterations - warmup
     cores = cores or max(1, min(chains, os.cpu_count() or 1))
     t0 = time.perf_counter()
-    model = build_model(data, conditions, covariates, participant_level)
+    model = build_model(data, conditions, covariates, participant_level, spreads_by_condition)
     kept = ["mu0", "mu1", "sigma0", "sigma1", "sigma2"] + (["gamma"] if covariates else []) + (["sigma_p"] if participant_level else [])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -190,10 +206,13 @@ def fit(
     summary: dict[str, dict[str, float]] = {}
     curves: dict[str, dict[str, np.ndarray]] = {}
     draws_out: dict[str, dict[str, np.ndarray]] = {}
-    s0 = post["sigma0"].to_numpy().ravel()
-    s1 = post["sigma1"].to_numpy().ravel()
-    s2 = post["sigma2"].to_numpy().ravel()
+
+    def spread(name: str, cond: str) -> np.ndarray:
+        s = post[name].sel(condition=cond) if spreads_by_condition else post[name]
+        return s.to_numpy().ravel()
+
     for cond in conditions:
+        s0, s1, s2 = spread("sigma0", cond), spread("sigma1", cond), spread("sigma2", cond)
         mu0 = post["mu0"].sel(condition=cond).to_numpy().ravel()
         mu1 = post["mu1"].sel(condition=cond).to_numpy().ravel()
         q0 = np.quantile(mu0, [0.025, 0.10, 0.90, 0.975])
@@ -206,6 +225,7 @@ def fit(
             "mu0_q025": float(q0[0]), "mu0_q10": float(q0[1]), "mu0_q90": float(q0[2]), "mu0_q975": float(q0[3]),
             "rhat_max": float(max(rhat["mu0"].sel(condition=cond), rhat["mu1"].sel(condition=cond))),
             "ess_min": float(min(ess["mu0"].sel(condition=cond), ess["mu1"].sel(condition=cond))),
+            "sigma1_mean": float(s1.mean()), "sigma2_mean": float(s2.mean()),
         }  # fmt: skip
         line = mu0[:, None] + mu1[:, None] * M_GRID[None, :]
         # A new trial's a_void at m: draw its beta0, beta1, then the observation noise.
@@ -231,9 +251,10 @@ def fit(
         "divergences": divergences,
         "rhat_max": float(max(float(rhat["mu0"].max()), float(rhat["mu1"].max()))),
         "ess_bulk_min": float(min(float(ess["mu0"].min()), float(ess["mu1"].min()))),
-        "sigma0_mean": float(s0.mean()),
-        "sigma1_mean": float(s1.mean()),
-        "sigma2_mean": float(s2.mean()),
+        "spreads_by_condition": spreads_by_condition,
+        "sigma0_mean": float(post["sigma0"].mean()),
+        "sigma1_mean": float(post["sigma1"].mean()),
+        "sigma2_mean": float(post["sigma2"].mean()),
         "sigma_p_mean": float(post["sigma_p"].mean()) if participant_level else None,
         "gamma_mean": dict(zip(covariates, post["gamma"].mean(axis=(0, 1)).to_numpy().tolist())) if covariates else {},
         "n_obs": int(len(data)),

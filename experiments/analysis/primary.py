@@ -90,9 +90,11 @@ def paper_fit(
     sampler: str = "nutpie",
     progress: bool = False,
     cores: int | None = None,
+    spreads_by_condition: bool = False,
 ) -> bayes.BayesFit:
-    """The paper's hierarchical model (Eq. 8-10) of the pole tasks' a_void on the movement index."""
+    """The paper's hierarchical model (Eq. 8-10) of the pole tasks' a_void on the movement index
+    (``spreads_by_condition``: each condition with its own sigmas, experiments/analysis/bayes.py)."""
     return bayes.fit(
         p.pole[["trial_id", "condition", "m", "a_void"]], p.order, chains=chains, iterations=iterations, warmup=warmup,
-        seed=seed, sampler=sampler, progress=progress, cores=cores,
+        seed=seed, sampler=sampler, progress=progress, cores=cores, spreads_by_condition=spreads_by_condition,
     )  # fmt: skip

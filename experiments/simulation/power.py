@@ -9,6 +9,9 @@ hypothesis is "detected" or not:
 - ``h1_mixed``: the same pairs by the per-trial mixed model with a participant intercept
   (experiments/analysis/repeated.py, Holm), the repeated-measures counterpart;
 - ``h2``: the paper's Bayesian model gives P(mu1 > 0) >= 0.95 for psi=0.001;
+- ``h2_by_condition``: the same with each condition's own spreads (sigma0, sigma1, sigma2;
+  experiments/analysis/bayes.py): the paper's model lends psi=0.001 the smaller spreads of
+  the other conditions;
 - ``h3``: Tukey HSD puts RW's movement above each model robot's, p_adj < 0.05.
 
 Power is the share of seeds that detect, with Wilson's 95 % interval. The smallest
@@ -36,7 +39,9 @@ import scipy.stats
 from experiments.data.schema import RW
 from experiments.simulation.design import PAPER_CONDITIONS, PAPER_COUNTS, PAPER_PARTICIPANTS
 
-HYPOTHESES = ("h1_anova", "h1_tukey", "h1_mixed", "h2", "h3")
+HYPOTHESES = ("h1_anova", "h1_tukey", "h1_mixed", "h2", "h2_by_condition", "h3")
+#: What a sweep's per_seed.csv cannot tell (it keeps neither the mixed model's pairs nor a second Bayesian fit).
+NOT_IN_SWEEPS = ("h1_mixed", "h2_by_condition")
 ALPHA = 0.05
 POWER = 0.80
 
@@ -107,21 +112,35 @@ def _above_all(pairs: Sequence[Mapping[str, Any]], top: str, others: Sequence[st
     return got == len(others)
 
 
-def detect(avoid: Mapping[str, Any], movement: Mapping[str, Any], mixed: Mapping[str, Any], bayes: Mapping[str, Any]) -> dict[str, bool]:
-    """Which hypotheses one analysed experiment detects (the rules of this module's docstring)."""
+def detect(
+    avoid: Mapping[str, Any],
+    movement: Mapping[str, Any],
+    mixed: Mapping[str, Any],
+    bayes: Mapping[str, Any],
+    bayes_by_condition: Mapping[str, Any] | None = None,
+) -> dict[str, bool]:
+    """Which hypotheses one analysed experiment detects (the rules of this module's docstring);
+    ``h2_by_condition`` only when its fit is given."""
     conds = list(avoid["by_condition"])
     low, rw = PAPER_CONDITIONS[0], RW
     means = {c: avoid["by_condition"][c]["mean"] for c in conds}
     others = [c for c in conds if c != low]
     robots = [c for c in movement["by_condition"] if c != rw]
     p = avoid["anova"]["p"]
-    return {
+
+    def h2(fit: Mapping[str, Any]) -> bool:
+        return bool(fit.get(low, {}).get("p_mu1_positive", 0.0) >= 0.95)
+
+    out = {
         "h1_anova": bool(p is not None and p < ALPHA and max(means, key=means.get) == low),
         "h1_tukey": _above_all(avoid["tukey"], low, others, "p_adj", 1.0),
         "h1_mixed": _above_all(mixed.get("pairs", []), low, others, "p_adj", 1.0),
-        "h2": bool(bayes.get(low, {}).get("p_mu1_positive", 0.0) >= 0.95),
+        "h2": h2(bayes),
         "h3": _above_all(movement["tukey"], rw, robots, "p_adj", 1.0),
     }
+    if bayes_by_condition is not None:
+        out["h2_by_condition"] = h2(bayes_by_condition)
+    return out
 
 
 def simulate_design(participants: int, seed: int, cfg: PowerConfig, learning_rate: float) -> dict[str, Any]:
@@ -152,13 +171,22 @@ def analyse(sim: Mapping[str, Any], seed: int, cfg: PowerConfig) -> dict[str, An
     p = primary(sim["trials"], build_tasks(sim["samples"]))
     mixed = repeated.per_trial_mixed(p.trials, p.order, "a_void")
     fit = paper_fit(p, chains=cfg.chains, iterations=cfg.iterations, warmup=cfg.warmup, seed=seed, cores=1)
+    by_cond = paper_fit(p, chains=cfg.chains, iterations=cfg.iterations, warmup=cfg.warmup, seed=seed, cores=1, spreads_by_condition=True)
     low = fit.summary.get(PAPER_CONDITIONS[0], {})
+    low_bc = by_cond.summary.get(PAPER_CONDITIONS[0], {})
     return {
-        "detect": detect(p.avoid, p.movement, mixed, fit.summary),
+        "detect": detect(p.avoid, p.movement, mixed, fit.summary, by_cond.summary),
         "avoid_sd_within": _pooled_sd(p.avoid["by_condition"]),
         "movement_sd_within": _pooled_sd(p.movement["by_condition"]),
         "mu1_sd": (low["mu1_q975"] - low["mu1_q025"]) / 3.92 if low else None,
         "p_mu1_positive": low.get("p_mu1_positive"),
+        "mu1_mean": low.get("mu1_mean"),
+        "by_condition": {
+            "mu1_sd": (low_bc["mu1_q975"] - low_bc["mu1_q025"]) / 3.92 if low_bc else None,
+            "p_mu1_positive": low_bc.get("p_mu1_positive"),
+            "mu1_mean": low_bc.get("mu1_mean"),
+            "sigma2": {c: s["sigma2_mean"] for c, s in by_cond.summary.items()},
+        },
     }
 
 
@@ -202,9 +230,9 @@ def summarise(runs: Sequence[Mapping[str, Any]], cfg: PowerConfig) -> dict[str, 
         rs = [r for r in runs if r["participants"] == p and r.get("learning_rate", 0.0) == rate]
         d: dict[str, Any] = {"participants": p, "learning_rate": rate, "trials_per_condition": list(counts_for(p)), "seeds": len(rs)}
         for h in HYPOTHESES:
-            k = sum(bool(r["detect"][h]) for r in rs)
-            lo, hi = wilson(k, len(rs))
-            d[h] = {"power": k / len(rs) if rs else None, "low": lo, "high": hi, "detected": k}
+            hits = [bool(r["detect"][h]) for r in rs if h in r["detect"]]  # runs stored before a hypothesis was added lack it
+            lo, hi = wilson(sum(hits), len(hits))
+            d[h] = {"power": sum(hits) / len(hits) if hits else None, "low": lo, "high": hi, "detected": sum(hits), "seeds": len(hits)}
         med = {key: float(np.nanmedian([r[key] for r in rs])) for key in ("avoid_sd_within", "movement_sd_within", "mu1_sd")} if rs else {}
         d["smallest_effect"] = smallest_effects(p, med["avoid_sd_within"], med["movement_sd_within"], med["mu1_sd"]) if rs else {}
         d["median_spread"] = med
@@ -312,6 +340,8 @@ def power_figure(summary: Mapping[str, Any]) -> bytes:
     rates = sorted({d.get("learning_rate", 0.0) for d in summary["designs"]})
     # Every hypothesis at the first rate; H2, the one learning moves, again at each other rate.
     lines = [(h, rates[0]) for h in summary["hypotheses"]] + [("h2", r) for r in rates[1:]]
+    # A hypothesis no stored run has (runs from before it was added) has no line.
+    lines = [(h, r) for h, r in lines if all(d[h]["power"] is not None for d in summary["designs"] if d.get("learning_rate", 0.0) == r)]
     for i, (h, rate) in enumerate(lines):
         ds = [d for d in summary["designs"] if d.get("learning_rate", 0.0) == rate]
         x = np.array([d["participants"] for d in ds], dtype=float)
@@ -334,7 +364,7 @@ def sweep_detections(per_seed: Any) -> dict[str, list[bool]]:
     participants), the hypotheses `detect` would find: the same rules on the columns a sweep
     keeps (it has no repeated-measures pairs, so no ``h1_mixed``)."""
     low, rw = PAPER_CONDITIONS[0], "RW"
-    out: dict[str, list[bool]] = {h: [] for h in HYPOTHESES if h != "h1_mixed"}
+    out: dict[str, list[bool]] = {h: [] for h in HYPOTHESES if h not in NOT_IN_SWEEPS}
     for _, d in per_seed.groupby("seed"):
         by = d.set_index("condition")
         if low not in by.index or rw not in by.index:

@@ -243,5 +243,7 @@ def test_the_sweep_and_the_power_analysis_get_hai_analyzes_numbers_from_the_same
         assert row["p_mu1_positive"] == pytest.approx(results["bayes"][c]["p_mu1_positive"], abs=1e-12)
         assert row["mu1_mean"] == pytest.approx(results["bayes"][c]["mu1_mean"], rel=1e-9)
     got = power.analyse(sim, 3, power.PowerConfig(chains=2, iterations=400, warmup=200))
+    # h2_by_condition is the power analysis's own second fit, which `hai analyze` does not make.
+    assert got["detect"].pop("h2_by_condition") in (True, False)
     assert got["detect"] == power.detect(results["avoid"], results["movement"], results["repeated"]["avoid"], results["bayes"])
     assert got["p_mu1_positive"] == pytest.approx(results["bayes"]["psi=0.001"]["p_mu1_positive"], abs=1e-12)

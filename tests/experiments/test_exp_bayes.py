@@ -92,3 +92,30 @@ def test_predictive_interval_width_follows_the_three_spreads(recovered) -> None:
         line_sd = (c["high"] - c["low"]) / (2 * 1.96)
         sd = np.sqrt(m["sigma0_mean"] ** 2 + c["m"] ** 2 * m["sigma1_mean"] ** 2 + m["sigma2_mean"] ** 2 + line_sd**2)
         assert c["pred_high"] - c["pred_low"] == pytest.approx(2 * 1.96 * sd, rel=0.08), cond
+
+
+def test_spreads_by_condition_give_a_noisier_condition_its_own_width() -> None:
+    # psi=0.001's trials are three times as noisy as the others' (residuals and slopes), as in
+    # today's simulated participant (docs/reproduction/POWER.md). Sharing the spreads, as the
+    # paper's model does, lends it the others' smaller ones and narrows its mu1 interval; its
+    # own spreads are recovered with `spreads_by_condition`, and the interval widens.
+    rng = np.random.default_rng(23)
+    noise = {"psi=0.001": 3.0, "psi=0.01": 1.0, "RW": 1.0}
+    rows = []
+    for cond, k in noise.items():
+        for i in range(14):
+            b0, b1 = rng.normal(TRUE_MU0[cond], SIGMA0), rng.normal(TRUE_MU1[cond], k * SIGMA1)
+            for m in POLE_TASKS:
+                rows.append({"trial_id": f"{cond}/{i}", "condition": cond, "m": m, "a_void": rng.normal(b1 * m + b0, k * SIGMA2)})
+    data = pd.DataFrame(rows)
+    shared = fit(data, list(noise), chains=2, iterations=1200, warmup=600, seed=3, cores=1)
+    own = fit(data, list(noise), chains=2, iterations=1200, warmup=600, seed=3, cores=1, spreads_by_condition=True)
+    for cond, k in noise.items():
+        assert own.summary[cond]["sigma2_mean"] == pytest.approx(k * SIGMA2, rel=0.15), cond
+    assert shared.summary["psi=0.001"]["sigma2_mean"] < 0.75 * own.summary["psi=0.001"]["sigma2_mean"]
+
+    def width(f, cond: str) -> float:
+        return f.summary[cond]["mu1_q975"] - f.summary[cond]["mu1_q025"]
+
+    assert width(own, "psi=0.001") > 1.2 * width(shared, "psi=0.001")
+    assert own.mcmc["spreads_by_condition"] and not shared.mcmc["spreads_by_condition"]

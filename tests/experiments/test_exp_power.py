@@ -84,6 +84,9 @@ def test_detection_needs_the_right_direction_and_every_pair() -> None:
     mixed = {"pairs": [dict(t, p_adj=0.2) if t["b"] == "RW" else t for t in tk]}
     got = power.detect(_cmp(by, tk, 0.001), mv, mixed, {"psi=0.001": {"p_mu1_positive": 0.96}})
     assert got == {"h1_anova": True, "h1_tukey": True, "h1_mixed": False, "h2": True, "h3": True}
+    # With the by-condition fit, H2 is judged by each fit's own P(mu1 > 0).
+    both = power.detect(_cmp(by, tk, 0.001), mv, mixed, {"psi=0.001": {"p_mu1_positive": 0.96}}, {"psi=0.001": {"p_mu1_positive": 0.80}})
+    assert (both["h2"], both["h2_by_condition"]) == (True, False)
     # The wrong direction (psi=0.001 below the others) is not H1, however small p is.
     flipped = [dict(t, diff=0.1) for t in tk]
     got = power.detect(_cmp({**by, "psi=0.001": 0.05}, flipped, 0.001), mv, {"pairs": flipped}, {"psi=0.001": {"p_mu1_positive": 0.5}})
@@ -119,3 +122,13 @@ def test_sweep_power_refuses_a_folder_without_a_sweep(tmp_path) -> None:
 
     r = CliRunner().invoke(app, ["simulate", "sweep-power", str(tmp_path)])
     assert r.exit_code == 2 and "has no per_seed.csv" in r.output
+
+
+def test_runs_stored_before_a_hypothesis_existed_are_left_out_of_its_share() -> None:
+    det = {"h1_anova": True, "h1_tukey": False, "h1_mixed": True, "h2": True, "h3": True}
+    spread = {"avoid_sd_within": 0.05, "movement_sd_within": 2.0, "mu1_sd": 0.01}
+    old = [{"participants": 23, "learning_rate": 0.0, "detect": det, **spread} for _ in range(3)]
+    new = [{"participants": 23, "learning_rate": 0.0, "detect": {**det, "h2_by_condition": k == 0}, **spread} for k in range(2)]
+    d = power.summarise(old + new, power.PowerConfig(participants=(23,)))["designs"][0]
+    assert (d["h2"]["detected"], d["h2"]["seeds"]) == (5, 5)
+    assert (d["h2_by_condition"]["detected"], d["h2_by_condition"]["seeds"], d["h2_by_condition"]["power"]) == (1, 2, 0.5)
