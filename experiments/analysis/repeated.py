@@ -14,8 +14,9 @@ the paper's fixed effects and add the levels its design has:
   model, which has no trial level although tasks of one trial share its robot.
 - ``disagreements``: where the paper's tests and these reach different conclusions at 0.05.
 
-The Bayesian regression with a participant level and trial order is experiments/analysis/bayes.py
-(``participant_level=True`` with the ``order`` covariate).
+The Bayesian regression with a participant level, trial order and each condition's own spreads
+is experiments/analysis/bayes.py (``participant_level=True``, the ``order`` covariate,
+``spreads_by_condition=True``).
 """
 
 from __future__ import annotations
@@ -228,5 +229,7 @@ def disagreements(paper: dict[str, Any], repeated: dict[str, Any], alpha: float 
         p0 = paper.get("bayes", {}).get(cond, {}).get("p_mu1_positive")
         p1 = s.get("p_mu1_positive")
         if p0 is not None and p1 is not None and (p0 >= 0.95) != (p1 >= 0.95):
-            out.append(f"Bayes, {cond}: P(mu1 > 0) {p0:.3f} in the paper's model, {p1:.3f} with a participant level and trial order")
+            out.append(
+                f"Bayes, {cond}: P(mu1 > 0) {p0:.3f} in the paper's model, {p1:.3f} with a participant level, trial order and each condition's spreads"
+            )
     return out

@@ -274,11 +274,12 @@ def _repeated_section(rm: Mapping[str, Any]) -> str:
     out += _model_block("a_void per task, with participant and participant:trial levels", rm["task"])
     b, mc = rm.get("bayes", {}), rm.get("bayes_mcmc", {})
     if b:
-        out.append("<h3>Bayesian regression with a participant level and trial order</h3>")
+        out.append("<h3>Bayesian regression with a participant level, trial order and each condition's spreads</h3>")
         gam = mc.get("gamma_mean", {}).get("order")
         out.append(
             f"<p class='note'>The paper's model plus a participant intercept (σ_p mean {_f(mc.get('sigma_p_mean'), 4)}) and "
-            f"trial order (coefficient per trial, mean {_f(gam, 4)}); R-hat max {_f(mc.get('rhat_max'))}, "
+            f"trial order (coefficient per trial, mean {_f(gam, 4)}), each condition with its own σ0, σ1, σ2 "
+            f"(the paper's share them: a noisier condition's μ1 then comes out too sure); R-hat max {_f(mc.get('rhat_max'))}, "
             f"divergences {_f(mc.get('divergences'))}.</p>"
         )
         out.append(_table(["condition", "P(μ1 > 0)", "μ1 mean", "μ1 95 %"],
