@@ -172,21 +172,22 @@ def analyse(sim: Mapping[str, Any], seed: int, cfg: PowerConfig) -> dict[str, An
     mixed = repeated.per_trial_mixed(p.trials, p.order, "a_void")
     fit = paper_fit(p, chains=cfg.chains, iterations=cfg.iterations, warmup=cfg.warmup, seed=seed, cores=1)
     by_cond = paper_fit(p, chains=cfg.chains, iterations=cfg.iterations, warmup=cfg.warmup, seed=seed, cores=1, spreads_by_condition=True)
-    low = fit.summary.get(PAPER_CONDITIONS[0], {})
-    low_bc = by_cond.summary.get(PAPER_CONDITIONS[0], {})
     return {
         "detect": detect(p.avoid, p.movement, mixed, fit.summary, by_cond.summary),
         "avoid_sd_within": _pooled_sd(p.avoid["by_condition"]),
         "movement_sd_within": _pooled_sd(p.movement["by_condition"]),
+        **_mu1_of_lowest(fit.summary),
+        "by_condition": {**_mu1_of_lowest(by_cond.summary), "sigma2": {c: s["sigma2_mean"] for c, s in by_cond.summary.items()}},
+    }
+
+
+def _mu1_of_lowest(summary: Mapping[str, Mapping[str, float]]) -> dict[str, float | None]:
+    """psi=0.001's mu1 in one fit's summary: its posterior SD (from the 95 % interval), P(mu1 > 0) and mean."""
+    low = summary.get(PAPER_CONDITIONS[0], {})
+    return {
         "mu1_sd": (low["mu1_q975"] - low["mu1_q025"]) / 3.92 if low else None,
         "p_mu1_positive": low.get("p_mu1_positive"),
         "mu1_mean": low.get("mu1_mean"),
-        "by_condition": {
-            "mu1_sd": (low_bc["mu1_q975"] - low_bc["mu1_q025"]) / 3.92 if low_bc else None,
-            "p_mu1_positive": low_bc.get("p_mu1_positive"),
-            "mu1_mean": low_bc.get("mu1_mean"),
-            "sigma2": {c: s["sigma2_mean"] for c, s in by_cond.summary.items()},
-        },
     }
 
 
@@ -362,7 +363,7 @@ def power_figure(summary: Mapping[str, Any]) -> bytes:
 def sweep_detections(per_seed: Any) -> dict[str, list[bool]]:
     """Per seed of a sweep's per_seed.csv (experiments/simulation/sweep.py: the paper's design, 23
     participants), the hypotheses `detect` would find: the same rules on the columns a sweep
-    keeps (it has no repeated-measures pairs, so no ``h1_mixed``)."""
+    keeps (it has no repeated-measures pairs and no by-condition fit: ``NOT_IN_SWEEPS``)."""
     low, rw = PAPER_CONDITIONS[0], "RW"
     out: dict[str, list[bool]] = {h: [] for h in HYPOTHESES if h not in NOT_IN_SWEEPS}
     for _, d in per_seed.groupby("seed"):
