@@ -8,8 +8,6 @@ from typing import Annotated
 
 import typer
 
-from experiments.data.schema import InputError
-
 HELP = (
     "Analyse an export folder as in the paper (docs/DATA.md).\n\n"
     "Reads EXPORT_DIR (samples.csv, tasks.csv, trials.csv, questionnaire.csv, participants.csv, meta.json), "
@@ -53,6 +51,7 @@ def analyze(
     ] = False,
 ) -> None:
     from experiments.analysis.analyze import run_analysis  # heavy imports only when the command runs
+    from experiments.data.schema import InputError
 
     try:
         results = run_analysis(

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
-
-import pandas as pd
+from typing import TYPE_CHECKING, Any
 
 from app.cli.common import fail, load_settings
+
+if TYPE_CHECKING:  # pandas only when a log is opened: every `hai` command imports this module
+    import pandas as pd
 
 
 @dataclass(frozen=True)

@@ -33,12 +33,6 @@ def serve(
     database_url: str | None = DB_URL_OPT,
 ) -> None:
     """Run the experiment server: FastAPI in one process, one worker."""
-    import uvicorn
-
-    from app.settings import resolve_admin_token
-    from app.store.folder_lock import DatabaseLock, FolderBusy, FolderLock
-    from app.web import create_app
-    from app.web.redact import redact_tokens
     from app.web.security import UnsafeBindError, check_bind
 
     settings = load_settings(host=host, port=port, data=data, base_url=base_url, database_url=database_url)
@@ -46,6 +40,14 @@ def serve(
         check_bind(settings)
     except UnsafeBindError as e:
         fail(str(e))
+    # The server's own imports (about a second) only once the address is allowed: a refusal is quick.
+    import uvicorn
+
+    from app.settings import resolve_admin_token
+    from app.store.folder_lock import DatabaseLock, FolderBusy, FolderLock
+    from app.web import create_app
+    from app.web.redact import redact_tokens
+
     lock = FolderLock(settings.data)
     db_lock = DatabaseLock(settings.db_path) if settings.is_sqlite else None
     try:
