@@ -35,8 +35,8 @@ half as wide as it should be).
 Non-centred: beta0_i = mu0_c + sigma0 * z0_i, beta1_i = mu1_c + sigma1 * z1_i with
 z ~ Normal(0, 1), which avoids the funnel when sigma1 is small (it is, for slopes).
 
-Sampled with nutpie (default; compiled through numba, whose cache under the pytensor
-compile dir makes later runs faster) or PyMC's own NUTS. ``iter`` includes ``warmup``
+Sampled with nutpie (default; compiled through numba, once per design in a process:
+`compiled_model`) or PyMC's own NUTS. ``iter`` includes ``warmup``
 (Stan's convention).
 """
 
@@ -45,6 +45,7 @@ from __future__ import annotations
 import os
 import time
 import warnings
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -100,6 +101,52 @@ def _import_pymc():
     return az, pm
 
 
+@dataclass(frozen=True)
+class Design:
+    """What a data set gives the model: the labels, which fix its shapes (and so the compiled
+    model), and the arrays, which a compiled model takes as data (`nutpie`'s `with_data`)."""
+
+    key: tuple[Any, ...]
+    coords: dict[str, list[str]]
+    people: list[str] | None
+    arrays: dict[str, np.ndarray]
+
+
+def design(
+    data: pd.DataFrame,
+    conditions: Sequence[str],
+    covariates: Sequence[str] = (),
+    participant_level: bool = False,
+    spreads_by_condition: bool = False,
+) -> Design:
+    """``data`` columns: trial_id, condition, m, a_void (pole tasks only), the covariates, and
+    participant_id with ``participant_level``."""
+    trial_ids, trial_idx = np.unique(data["trial_id"].to_numpy(str), return_inverse=True)
+    cond_of_trial = (
+        data.groupby("trial_id", sort=True)["condition"].first().reindex(trial_ids).map({c: i for i, c in enumerate(conditions)})
+    )
+    if cond_of_trial.isna().any():
+        raise ValueError("a trial has a condition not in `conditions`")
+    arrays = {
+        "y_obs": data["a_void"].to_numpy(dtype=float),
+        "m": data["m"].to_numpy(dtype=float),
+        "cond_of_trial": cond_of_trial.to_numpy(dtype=np.int64),
+        "trial_of_obs": trial_idx.astype(np.int64),
+    }
+    people: list[str] | None = None
+    if participant_level:
+        pid_of_trial = data.groupby("trial_id", sort=True)["participant_id"].first().reindex(trial_ids).to_numpy(str)
+        labels, pi = np.unique(pid_of_trial, return_inverse=True)
+        people = [str(p) for p in labels]
+        arrays["participant_of_trial"] = pi.astype(np.int64)
+    if covariates:
+        arrays["x"] = data[list(covariates)].to_numpy(dtype=float)
+    coords = {"condition": list(conditions), "trial": [str(t) for t in trial_ids]}
+    key = (tuple(conditions), tuple(coords["trial"]), tuple(people) if people else None, tuple(covariates),
+           len(data), participant_level, spreads_by_condition)  # fmt: skip
+    return Design(key, coords, people, arrays)
+
+
 def build_model(
     data: pd.DataFrame,
     conditions: Sequence[str],
@@ -107,20 +154,13 @@ def build_model(
     participant_level: bool = False,
     spreads_by_condition: bool = False,
 ):
-    """The PyMC model. ``data`` columns: trial_id, condition, m, a_void (pole tasks only), the covariates,
-    and participant_id with ``participant_level``."""
+    """The PyMC model; ``data`` as for `design`. Every array is shared data (`pm.Data`), so
+    that a compiled model can be refitted to another data set of the same design."""
     _, pm = _import_pymc()
-    trial_ids, trial_idx = np.unique(data["trial_id"].to_numpy(str), return_inverse=True)
-    cond_of_trial = (
-        data.groupby("trial_id", sort=True)["condition"].first().reindex(trial_ids).map({c: i for i, c in enumerate(conditions)})
-    )
-    if cond_of_trial.isna().any():
-        raise ValueError("a trial has a condition not in `conditions`")
-    ci = cond_of_trial.to_numpy(dtype=np.int64)
-    m = data["m"].to_numpy(dtype=float)
-    y = data["a_void"].to_numpy(dtype=float)
-    coords = {"condition": list(conditions), "trial": list(trial_ids)}
-    with pm.Model(coords=coords) as model:
+    d = design(data, conditions, covariates, participant_level, spreads_by_condition)
+    with pm.Model(coords=d.coords) as model:
+        a = {name: pm.Data(name, value) for name, value in d.arrays.items()}
+        ci, trial_idx = a["cond_of_trial"], a["trial_of_obs"]
         mu0 = pm.Normal("mu0", PRIORS["mu0"][1], PRIORS["mu0"][2], dims="condition")
         mu1 = pm.Normal("mu1", PRIORS["mu1"][1], PRIORS["mu1"][2], dims="condition")
         dims = {"dims": "condition"} if spreads_by_condition else {}
@@ -133,21 +173,50 @@ def build_model(
         z1 = pm.Normal("z1", 0.0, 1.0, dims="trial")
         beta0 = mu0[ci] + sigma0 * z0
         if participant_level:
-            pid_of_trial = data.groupby("trial_id", sort=True)["participant_id"].first().reindex(trial_ids).to_numpy(str)
-            people, pi = np.unique(pid_of_trial, return_inverse=True)
-            model.add_coord("participant", list(people))
+            model.add_coord("participant", d.people)
             sigma_p = pm.HalfNormal("sigma_p", PRIORS["sigma_p"][1])
             zp = pm.Normal("zp", 0.0, 1.0, dims="participant")
-            beta0 = beta0 + sigma_p * zp[pi]
+            beta0 = beta0 + sigma_p * zp[a["participant_of_trial"]]
         beta1 = mu1[ci] + sigma1 * z1
-        mean = beta1[trial_idx] * m + beta0[trial_idx]
+        mean = beta1[trial_idx] * a["m"] + beta0[trial_idx]
         if covariates:
-            x = data[list(covariates)].to_numpy(dtype=float)
             gamma = pm.Normal("gamma", PRIORS["gamma"][1], PRIORS["gamma"][2], shape=len(covariates))
-            mean = mean + pm.math.dot(x, gamma)
-        # Shared data, so that a compiled model can be refitted to new outcomes (experiments/simulation/sbc.py).
-        pm.Normal("a_void", mean, sigma2, observed=pm.Data("y_obs", y))
+            mean = mean + pm.math.dot(a["x"], gamma)
+        pm.Normal("a_void", mean, sigma2, observed=a["y_obs"])
     return model
+
+
+#: Compiled models of this process, by design and kept variables: numba's compilation takes
+#: 10-17 s a model and sampling a small data set less than a second, so `hai analyze`'s tests,
+#: the power analysis and the sweep (one design, many data sets) compile each model once.
+_COMPILED: OrderedDict[tuple[Any, ...], Any] = OrderedDict()
+_COMPILED_KEPT = 8
+
+
+def compiled_model(
+    data: pd.DataFrame,
+    conditions: Sequence[str],
+    var_names: Sequence[str],
+    covariates: Sequence[str] = (),
+    participant_level: bool = False,
+    spreads_by_condition: bool = False,
+) -> Any:
+    """nutpie's compiled model for ``data``: from this process's cache (with ``data``'s arrays)
+    when a data set of the same design was compiled before, else compiled now."""
+    import nutpie
+
+    d = design(data, conditions, covariates, participant_level, spreads_by_condition)
+    key = (d.key, tuple(var_names))
+    hit = _COMPILED.get(key)
+    if hit is not None:
+        _COMPILED.move_to_end(key)
+        return hit.with_data(**d.arrays)
+    model = build_model(data, conditions, covariates, participant_level, spreads_by_condition)
+    compiled = nutpie.compile_pymc_model(model, var_names=list(var_names))
+    _COMPILED[key] = compiled
+    while len(_COMPILED) > _COMPILED_KEPT:
+        _COMPILED.popitem(last=False)
+    return compiled
 
 
 def fit(
@@ -176,20 +245,20 @@ def fit(
     draws = iterations - warmup
     cores = cores or max(1, min(chains, os.cpu_count() or 1))
     t0 = time.perf_counter()
-    model = build_model(data, conditions, covariates, participant_level, spreads_by_condition)
     kept = ["mu0", "mu1", "sigma0", "sigma1", "sigma2"] + (["gamma"] if covariates else []) + (["sigma_p"] if participant_level else [])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         if sampler == "nutpie":
             import nutpie
 
-            compiled = nutpie.compile_pymc_model(model, var_names=kept)
+            compiled = compiled_model(data, conditions, kept, covariates, participant_level, spreads_by_condition)
             t1 = time.perf_counter()
             idata = nutpie.sample(
                 compiled, draws=draws, tune=warmup, chains=chains, cores=cores, seed=seed,
                 save_warmup=False, progress_bar=progress,
             )  # fmt: skip
         else:
+            model = build_model(data, conditions, covariates, participant_level, spreads_by_condition)
             t1 = time.perf_counter()
             with model:
                 idata = pm.sample(

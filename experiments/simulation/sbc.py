@@ -91,23 +91,14 @@ def uniformity(r: np.ndarray, n_draws: int, bins: int) -> dict[str, Any]:
     return {"counts": counts.tolist(), "chi2": float(chi2), "chi2_p": float(p)}
 
 
-_COMPILED: dict[Any, Any] = {}
+def _compiled(cfg: SBCConfig, d: pd.DataFrame, y: np.ndarray) -> Any:
+    """The model for this design with outcomes ``y``: compiled once per worker process
+    (experiments/analysis/bayes.py keeps it; numba's compilation dominates a small fit)."""
+    from experiments.analysis.bayes import compiled_model
 
-
-def _compiled(cfg: SBCConfig, d: pd.DataFrame) -> Any:
-    """The model compiled once per worker process for this design (numba compilation dominates a small fit)."""
-    key = (cfg.conditions, cfg.counts)
-    if key not in _COMPILED:
-        import nutpie
-
-        from experiments.analysis.bayes import build_model
-
-        data = d.assign(a_void=0.0)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            model = build_model(data, list(cfg.conditions))
-            _COMPILED[key] = nutpie.compile_pymc_model(model, var_names=["mu0", "mu1", "sigma0", "sigma1", "sigma2"])
-    return _COMPILED[key]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return compiled_model(d.assign(a_void=y), list(cfg.conditions), ["mu0", "mu1", "sigma0", "sigma1", "sigma2"])
 
 
 def run_dataset(index: int, cfg: SBCConfig) -> dict[str, Any]:
@@ -119,7 +110,7 @@ def run_dataset(index: int, cfg: SBCConfig) -> dict[str, Any]:
     d = design(cfg)
     theta = prior_draw(rng, cfg.conditions)
     y = simulate(d, theta, rng)
-    compiled = _compiled(cfg, d).with_data(y_obs=y)
+    compiled = _compiled(cfg, d, y)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         idata = nutpie.sample(compiled, draws=cfg.draws * cfg.thin, tune=cfg.warmup, chains=1, cores=1,

@@ -165,10 +165,16 @@ def test_questionnaire_subscales_and_alpha_in_the_report(export_copy: Path, tmp_
 
 
 def test_warnings_and_provenance_in_results_and_report(analysed: Path) -> None:
-    """The synthetic export has one interrupted task; 2 x 200 draws give a small ESS: both are warned about."""
+    """The synthetic export has one interrupted task, and 2 x 200 draws are too few for a
+    converged, precise posterior: each is warned about."""
+    from experiments.analysis.checks import ESS_PER_CHAIN_MIN, RHAT_MAX
+
     r = json.loads((analysed / "results.json").read_text())
     kinds = {w["kind"] for w in r["warnings"]}
-    assert "interrupted" in kinds and "ess" in kinds
+    mc = r["mcmc"]
+    low_ess, high_rhat = mc["ess_bulk_min"] < ESS_PER_CHAIN_MIN * mc["chains"], mc["rhat_max"] > RHAT_MAX
+    assert low_ess or high_rhat, mc  # what the short run is for
+    assert "interrupted" in kinds and ("ess" in kinds) == low_ess and ("rhat" in kinds) == high_rhat
     if r["mcmc"]["divergences"]:
         assert "divergences" in kinds
     html = (analysed / "report.html").read_text()

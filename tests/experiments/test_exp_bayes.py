@@ -119,3 +119,40 @@ def test_spreads_by_condition_give_a_noisier_condition_its_own_width() -> None:
 
     assert width(own, "psi=0.001") > 1.2 * width(shared, "psi=0.001")
     assert own.mcmc["spreads_by_condition"] and not shared.mcmc["spreads_by_condition"]
+
+
+def test_a_model_compiled_for_one_data_set_fits_another_as_a_fresh_compile_does() -> None:
+    """The process keeps a compiled model per design (bayes.compiled_model) and gives it the
+    next data set's arrays: its draws must be those of a model compiled for that data set.
+    Every array differs between the two sets (outcomes, m, which condition and participant a
+    trial has, the covariate), in the model that uses them all."""
+    from experiments.analysis import bayes
+
+    def planted(seed: int, shift: int) -> pd.DataFrame:
+        d = _planted(seed=seed, trials=4)
+        trial = d["trial_id"].map({t: k for k, t in enumerate(dict.fromkeys(d["trial_id"]))})
+        conds = list(TRUE_MU0)
+        return d.assign(
+            trial_id="t" + trial.astype(str),  # the same labels in both sets: one design
+            condition=[conds[(k + shift) % 3] for k in trial],
+            participant_id=[f"p{(k + shift) % 3}" for k in trial],
+            m=d["m"] + shift,
+            order=(trial + shift) % 4 * 0.1,
+        )
+
+    a, b = planted(1, 0), planted(2, 1)
+    kw = dict(chains=1, iterations=120, warmup=60, seed=9, spreads_by_condition=True, participant_level=True, covariates=("order",))
+    bayes._COMPILED.clear()
+    fresh = fit(b, list(TRUE_MU0), **kw)
+    bayes._COMPILED.clear()
+    fit(a, list(TRUE_MU0), **kw)  # compiles for a; b then reuses it
+    reused = fit(b, list(TRUE_MU0), **kw)
+    assert len(bayes._COMPILED) == 1 and reused.mcmc["compile_seconds"] < fresh.mcmc["compile_seconds"] / 5
+    for c in TRUE_MU0:
+        np.testing.assert_array_equal(reused.draws[c]["mu1"], fresh.draws[c]["mu1"])
+        np.testing.assert_array_equal(reused.draws[c]["mu0"], fresh.draws[c]["mu0"])
+    assert reused.mcmc["gamma_mean"] == fresh.mcmc["gamma_mean"] and reused.mcmc["sigma_p_mean"] == fresh.mcmc["sigma_p_mean"]
+    # What fixes the shapes keys the cache: another trial count, another set of participants.
+    key = bayes.design(b, list(TRUE_MU0), ("order",), True, True).key
+    assert bayes.design(b.iloc[:-8], list(TRUE_MU0), ("order",), True, True).key != key
+    assert bayes.design(b.assign(participant_id="p0"), list(TRUE_MU0), ("order",), True, True).key != key
