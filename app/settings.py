@@ -7,6 +7,7 @@ config file named by ``HAI_CONFIG`` (``.json`` or ``.toml``), the defaults below
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import os
 import secrets
@@ -303,3 +304,46 @@ def resolve_admin_token(settings: Settings) -> AdminToken:
     with os.fdopen(fd, "w", encoding="ascii") as fh:
         fh.write(value + "\n")
     return AdminToken(value, "generated")
+
+
+#: Off loopback the experimenter's token must be one they chose, at least this long.
+MIN_EXPOSED_TOKEN_LENGTH = 16
+
+
+class UnsafeBindError(RuntimeError):
+    """The settings would expose the server without a token the experimenter set."""
+
+
+def is_loopback_host(host: str) -> bool:
+    h = host.strip().strip("[]").lower()
+    if h == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(h).is_loopback
+    except ValueError:
+        return False
+
+
+def check_bind(settings: Settings) -> None:
+    """Refuse to listen beyond loopback unless the experimenter set a real token.
+
+    A token generated into the data folder is fine on 127.0.0.1 (only this machine can
+    reach the server), but on a network the experimenter must have chosen it and know it.
+    Here, not in app/web: `hai serve` checks it before the server's imports (a second).
+    """
+    if is_loopback_host(settings.host):
+        return
+    token = settings.admin_token.get_secret_value() if settings.admin_token is not None else ""
+    where = settings.host or "all interfaces"
+    if not token:
+        raise UnsafeBindError(
+            f"refusing to listen on {where}: other machines could reach the experimenter pages, "
+            "but no admin token was set. Set HAI_ADMIN_TOKEN (e.g. `export HAI_ADMIN_TOKEN=$(python -c "
+            "'import secrets; print(secrets.token_urlsafe(32))')`), or bind to 127.0.0.1 and put an "
+            "HTTPS reverse proxy in front (docs/RELIABILITY.md, Access)."
+        )
+    if len(token) < MIN_EXPOSED_TOKEN_LENGTH:
+        raise UnsafeBindError(
+            f"refusing to listen on {where}: HAI_ADMIN_TOKEN has {len(token)} characters, "
+            f"at least {MIN_EXPOSED_TOKEN_LENGTH} are needed on a network (use a random one)."
+        )

@@ -33,7 +33,7 @@ def serve(
     database_url: str | None = DB_URL_OPT,
 ) -> None:
     """Run the experiment server: FastAPI in one process, one worker."""
-    from app.web.security import UnsafeBindError, check_bind
+    from app.settings import UnsafeBindError, check_bind
 
     settings = load_settings(host=host, port=port, data=data, base_url=base_url, database_url=database_url)
     try:

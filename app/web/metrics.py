@@ -26,7 +26,8 @@ from prometheus_client.registry import Collector
 
 from app.flow.steps import SessionStatus
 from app.live import Runtime
-from app.web.security import NotAdmin, _is_loopback_host, _peer, require_admin
+from app.settings import is_loopback_host
+from app.web.security import NotAdmin, _peer, require_admin
 
 router = APIRouter()
 
@@ -99,7 +100,7 @@ def registry_for(runtime: Runtime) -> CollectorRegistry:
 def _direct_from_loopback(request: Request) -> bool:
     settings = request.app.state.settings
     forwarded = "x-forwarded-for" in request.headers or "forwarded" in request.headers
-    return _is_loopback_host(settings.host) and _is_loopback_host(_peer(request)) and not forwarded
+    return is_loopback_host(settings.host) and is_loopback_host(_peer(request)) and not forwarded
 
 
 @router.get("/metrics", include_in_schema=False)

@@ -12,15 +12,14 @@
   on form posts, even to the same origin.)
 * Every HTTP response gets the security headers and a Content-Security-Policy
   (`app.web.csp`).
-* ``check_bind`` refuses to expose the server beyond loopback without a token the
-  experimenter chose.
+* Binding beyond loopback needs a token the experimenter chose: `app.settings.check_bind`,
+  checked before the server is built.
 """
 
 from __future__ import annotations
 
 import hashlib
 import hmac
-import ipaddress
 import secrets
 import time
 from pathlib import Path
@@ -28,20 +27,15 @@ from urllib.parse import urlsplit
 
 from fastapi import HTTPException, Request
 
-from app.settings import Settings, resolve_admin_token
+from app.settings import Settings, is_loopback_host, resolve_admin_token
 from app.web.forms import FormBodyError, read_form
 
 SESSION_COOKIE = "hai_admin"
 SESSION_MAX_AGE = 12 * 3600  # one lab day; the experimenter logs in again the next morning
-MIN_EXPOSED_TOKEN_LENGTH = 16
 ADMIN_PREFIX = "/admin"
 LOGIN_PATH = "/admin/login"
 
 _UNSAFE_METHODS = frozenset({"POST", "PUT", "PATCH", "DELETE"})
-
-
-class UnsafeBindError(RuntimeError):
-    """The settings would expose the server without a token the experimenter set."""
 
 
 # --- the token -------------------------------------------------------------------------
@@ -154,7 +148,7 @@ def is_https(request: Request) -> bool:
     if request.url.scheme == "https":
         return True
     peer = request.client.host if request.client else ""
-    return _is_loopback_host(peer) and request.headers.get("x-forwarded-proto", "").lower() == "https"
+    return is_loopback_host(peer) and request.headers.get("x-forwarded-proto", "").lower() == "https"
 
 
 def same_origin(request: Request) -> bool:
@@ -162,7 +156,7 @@ def same_origin(request: Request) -> bool:
     host a loopback reverse proxy forwarded (X-Forwarded-Host), or the configured base_url."""
     settings: Settings = request.app.state.settings
     hosts = {(request.headers.get("host") or "").strip().lower()}
-    if _is_loopback_host(_peer(request)):
+    if is_loopback_host(_peer(request)):
         hosts |= {h.strip().lower() for h in request.headers.get("x-forwarded-host", "").split(",")}
     if settings.base_url:
         hosts.add(urlsplit(settings.base_url).netloc.lower())
@@ -244,40 +238,6 @@ async def _check_csrf(request: Request) -> None:
 
 
 # --- binding ---------------------------------------------------------------------------
-
-
-def _is_loopback_host(host: str) -> bool:
-    h = host.strip().strip("[]").lower()
-    if h == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(h).is_loopback
-    except ValueError:
-        return False
-
-
-def check_bind(settings: Settings) -> None:
-    """Refuse to listen beyond loopback unless the experimenter set a real token.
-
-    A token generated into the data folder is fine on 127.0.0.1 (only this machine can
-    reach the server), but on a network the experimenter must have chosen it and know it.
-    """
-    if _is_loopback_host(settings.host):
-        return
-    token = settings.admin_token.get_secret_value() if settings.admin_token is not None else ""
-    where = settings.host or "all interfaces"
-    if not token:
-        raise UnsafeBindError(
-            f"refusing to listen on {where}: other machines could reach the experimenter pages, "
-            "but no admin token was set. Set HAI_ADMIN_TOKEN (e.g. `export HAI_ADMIN_TOKEN=$(python -c "
-            "'import secrets; print(secrets.token_urlsafe(32))')`), or bind to 127.0.0.1 and put an "
-            "HTTPS reverse proxy in front (docs/RELIABILITY.md, Access)."
-        )
-    if len(token) < MIN_EXPOSED_TOKEN_LENGTH:
-        raise UnsafeBindError(
-            f"refusing to listen on {where}: HAI_ADMIN_TOKEN has {len(token)} characters, "
-            f"at least {MIN_EXPOSED_TOKEN_LENGTH} are needed on a network (use a random one)."
-        )
 
 
 def safe_next(target: str | None) -> str:

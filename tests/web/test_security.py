@@ -17,13 +17,11 @@ from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect as ws_connect
 
 from admin_helpers import bearer, csrf, login, participant_ids, post_form
-from app.settings import Settings
+from app.settings import Settings, UnsafeBindError, check_bind
 from app.web import admin, admin_api
 from app.web.csp import STRICT_CSP, viser_page_csp
 from app.web.security import (
     SESSION_MAX_AGE,
-    UnsafeBindError,
-    check_bind,
     is_admin_token,
     is_valid_session,
     make_session,
