@@ -44,12 +44,14 @@ import requires
 from hai_server import CHROMIUM_ARGS, ServerProcess, niced_chromium
 from pg_server import PgCluster, pg_bin
 
-# No per-example deadline in CI and under mutation testing: speed is `hai bench`'s business,
-# and on a loaded 2-core machine (or under mutmut's tracing) a 200 ms deadline flakes.
+# No per-example deadline anywhere: speed is `hai bench`'s business, and on a loaded 2-core
+# machine (a newcomer's `make test` beside another, or under mutmut's tracing) a 200 ms
+# deadline flakes. CI also derandomizes; a local run explores new examples each time.
 settings.register_profile("ci", derandomize=True, print_blob=True, deadline=None)
+settings.register_profile("local", deadline=None)
 settings.register_profile("mutation", derandomize=True, deadline=None)
-settings.register_profile("explore", max_examples=1500)
-settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci" if os.environ.get("CI") else "default"))
+settings.register_profile("explore", max_examples=1500, deadline=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci" if os.environ.get("CI") else "local"))
 
 
 #: The flow, the model, the data format and the analysis: pure CPU, no wall-clock waits.

@@ -38,6 +38,8 @@ def _drive_short_trial(server: ServerProcess, browser: Any, pid: str) -> None:
     page.close()
 
 
+# Two viser clients on software WebGL: 80 s alone in CI; beside another suite (load 15-20) over 300 s.
+@pytest.mark.timeout(900)
 def test_replay_page_plays_the_trial_in_viser_and_follows_the_timeline(start_server: Any, browser: Any) -> None:
     server = start_server()
     _drive_short_trial(server, browser, "rp3d")

@@ -32,6 +32,8 @@ def test_replay_file_of_a_simulated_trial(browser: Any, one_trial_export: Path, 
     page.close()
 
 
+# Two viser clients on software WebGL: 70 s alone in CI; beside another suite (load 15-20) over 300 s.
+@pytest.mark.timeout(900)
 def test_replay_file_with_3d_views_plays_offline_in_viser(browser: Any, one_trial_export: Path, tmp_path: Path) -> None:
     """`--3d`: the file also carries viser's client twice, each with its recording, and the
     timeline drives both, still with nothing fetched."""
