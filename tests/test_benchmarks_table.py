@@ -2,22 +2,19 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
+
+from doc_script import load
 
 ROOT = Path(__file__).resolve().parents[1]
 FOLDER = ROOT / "docs" / "benchmarks"
 
 
 def _table():
-    spec = importlib.util.spec_from_file_location("bench_table", FOLDER / "table.py")
-    assert spec and spec.loader
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load(FOLDER / "table.py", "bench_table")
 
 
 def test_the_table_is_up_to_date_with_the_json_files() -> None:

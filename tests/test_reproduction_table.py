@@ -2,21 +2,18 @@
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import pandas as pd
+
+from doc_script import load
 
 ROOT = Path(__file__).resolve().parents[1]
 FOLDER = ROOT / "docs" / "reproduction"
 
 
 def _table():
-    spec = importlib.util.spec_from_file_location("repro_table", FOLDER / "table.py")
-    assert spec and spec.loader
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load(FOLDER / "table.py", "repro_table")
 
 
 def test_the_readmes_tables_are_up_to_date_with_the_sweeps() -> None:
