@@ -142,8 +142,10 @@ def design(
     if covariates:
         arrays["x"] = data[list(covariates)].to_numpy(dtype=float)
     coords = {"condition": list(conditions), "trial": [str(t) for t in trial_ids]}
+    # Not the number of rows: the compiled model takes arrays of any length (a seed of the power
+    # analysis or the sweep drops a task or two that another keeps), but not another set of trials.
     key = (tuple(conditions), tuple(coords["trial"]), tuple(people) if people else None, tuple(covariates),
-           len(data), participant_level, spreads_by_condition)  # fmt: skip
+           participant_level, spreads_by_condition)  # fmt: skip
     return Design(key, coords, people, arrays)
 
 

@@ -125,7 +125,7 @@ def test_a_model_compiled_for_one_data_set_fits_another_as_a_fresh_compile_does(
     """The process keeps a compiled model per design (bayes.compiled_model) and gives it the
     next data set's arrays: its draws must be those of a model compiled for that data set.
     Every array differs between the two sets (outcomes, m, which condition and participant a
-    trial has, the covariate), in the model that uses them all."""
+    trial has, the covariate, and their length), in the model that uses them all."""
     from experiments.analysis import bayes
 
     def planted(seed: int, shift: int) -> pd.DataFrame:
@@ -140,7 +140,7 @@ def test_a_model_compiled_for_one_data_set_fits_another_as_a_fresh_compile_does(
             order=(trial + shift) % 4 * 0.1,
         )
 
-    a, b = planted(1, 0), planted(2, 1)
+    a, b = planted(1, 0), planted(2, 1).iloc[3:]  # b lacks three of a's rows, not a trial
     kw = dict(chains=1, iterations=120, warmup=60, seed=9, spreads_by_condition=True, participant_level=True, covariates=("order",))
     bayes._COMPILED.clear()
     fresh = fit(b, list(TRUE_MU0), **kw)
@@ -152,7 +152,7 @@ def test_a_model_compiled_for_one_data_set_fits_another_as_a_fresh_compile_does(
         np.testing.assert_array_equal(reused.draws[c]["mu1"], fresh.draws[c]["mu1"])
         np.testing.assert_array_equal(reused.draws[c]["mu0"], fresh.draws[c]["mu0"])
     assert reused.mcmc["gamma_mean"] == fresh.mcmc["gamma_mean"] and reused.mcmc["sigma_p_mean"] == fresh.mcmc["sigma_p_mean"]
-    # What fixes the shapes keys the cache: another trial count, another set of participants.
+    # What fixes the shapes keys the cache: the trials and the participants, not the rows.
     key = bayes.design(b, list(TRUE_MU0), ("order",), True, True).key
     assert bayes.design(b.iloc[:-8], list(TRUE_MU0), ("order",), True, True).key != key
     assert bayes.design(b.assign(participant_id="p0"), list(TRUE_MU0), ("order",), True, True).key != key
