@@ -101,15 +101,27 @@ def _import_pymc():
     return az, pm
 
 
+#: The parameters every fit summarises (a covariate fit adds gamma, a participant level sigma_p).
+SUMMARISED = ("mu0", "mu1", "sigma0", "sigma1", "sigma2")
+
+
 @dataclass(frozen=True)
 class Design:
-    """What a data set gives the model: the labels, which fix its shapes (and so the compiled
-    model), and the arrays, which a compiled model takes as data (`nutpie`'s `with_data`)."""
+    """What a data set gives the model: the labels and options, which fix its shapes (and so the
+    compiled model), and the arrays, which a compiled model takes as data (`nutpie`'s `with_data`)."""
 
-    key: tuple[Any, ...]
-    coords: dict[str, list[str]]
-    people: list[str] | None
+    conditions: tuple[str, ...]
+    trials: tuple[str, ...]
+    people: tuple[str, ...] | None  # None: no participant level
+    covariates: tuple[str, ...]
+    spreads_by_condition: bool
     arrays: dict[str, np.ndarray]
+
+    @property
+    def key(self) -> tuple[Any, ...]:
+        # Not the number of rows: the compiled model takes arrays of any length (a seed of the power
+        # analysis or the sweep drops a task or two that another keeps), but not another set of trials.
+        return (self.conditions, self.trials, self.people, self.covariates, self.spreads_by_condition)
 
 
 def design(
@@ -133,20 +145,15 @@ def design(
         "cond_of_trial": cond_of_trial.to_numpy(dtype=np.int64),
         "trial_of_obs": trial_idx.astype(np.int64),
     }
-    people: list[str] | None = None
+    people: tuple[str, ...] | None = None
     if participant_level:
         pid_of_trial = data.groupby("trial_id", sort=True)["participant_id"].first().reindex(trial_ids).to_numpy(str)
         labels, pi = np.unique(pid_of_trial, return_inverse=True)
-        people = [str(p) for p in labels]
+        people = tuple(str(p) for p in labels)
         arrays["participant_of_trial"] = pi.astype(np.int64)
     if covariates:
         arrays["x"] = data[list(covariates)].to_numpy(dtype=float)
-    coords = {"condition": list(conditions), "trial": [str(t) for t in trial_ids]}
-    # Not the number of rows: the compiled model takes arrays of any length (a seed of the power
-    # analysis or the sweep drops a task or two that another keeps), but not another set of trials.
-    key = (tuple(conditions), tuple(coords["trial"]), tuple(people) if people else None, tuple(covariates),
-           participant_level, spreads_by_condition)  # fmt: skip
-    return Design(key, coords, people, arrays)
+    return Design(tuple(conditions), tuple(str(t) for t in trial_ids), people, tuple(covariates), spreads_by_condition, arrays)
 
 
 def build_model(
@@ -156,41 +163,46 @@ def build_model(
     participant_level: bool = False,
     spreads_by_condition: bool = False,
 ):
-    """The PyMC model; ``data`` as for `design`. Every array is shared data (`pm.Data`), so
-    that a compiled model can be refitted to another data set of the same design."""
+    """The PyMC model; ``data`` as for `design`."""
+    return _model(design(data, conditions, covariates, participant_level, spreads_by_condition))
+
+
+def _model(d: Design):
+    """The PyMC model of a design. Every array is shared data (`pm.Data`), so that a compiled
+    model can be refitted to another data set of the same design."""
     _, pm = _import_pymc()
-    d = design(data, conditions, covariates, participant_level, spreads_by_condition)
-    with pm.Model(coords=d.coords) as model:
+    with pm.Model(coords={"condition": list(d.conditions), "trial": list(d.trials)}) as model:
         a = {name: pm.Data(name, value) for name, value in d.arrays.items()}
         ci, trial_idx = a["cond_of_trial"], a["trial_of_obs"]
         mu0 = pm.Normal("mu0", PRIORS["mu0"][1], PRIORS["mu0"][2], dims="condition")
         mu1 = pm.Normal("mu1", PRIORS["mu1"][1], PRIORS["mu1"][2], dims="condition")
-        dims = {"dims": "condition"} if spreads_by_condition else {}
+        dims = {"dims": "condition"} if d.spreads_by_condition else {}
         sigma0 = pm.HalfNormal("sigma0", PRIORS["sigma0"][1], **dims)
         sigma1 = pm.HalfNormal("sigma1", PRIORS["sigma1"][1], **dims)
         sigma2 = pm.HalfNormal("sigma2", PRIORS["sigma2"][1], **dims)
-        if spreads_by_condition:  # each trial's (and each observation's) condition picks its spread
+        if d.spreads_by_condition:  # each trial's (and each observation's) condition picks its spread
             sigma0, sigma1, sigma2 = sigma0[ci], sigma1[ci], sigma2[ci][trial_idx]
         z0 = pm.Normal("z0", 0.0, 1.0, dims="trial")
         z1 = pm.Normal("z1", 0.0, 1.0, dims="trial")
         beta0 = mu0[ci] + sigma0 * z0
-        if participant_level:
-            model.add_coord("participant", d.people)
+        if d.people is not None:
+            model.add_coord("participant", list(d.people))
             sigma_p = pm.HalfNormal("sigma_p", PRIORS["sigma_p"][1])
             zp = pm.Normal("zp", 0.0, 1.0, dims="participant")
             beta0 = beta0 + sigma_p * zp[a["participant_of_trial"]]
         beta1 = mu1[ci] + sigma1 * z1
         mean = beta1[trial_idx] * a["m"] + beta0[trial_idx]
-        if covariates:
-            gamma = pm.Normal("gamma", PRIORS["gamma"][1], PRIORS["gamma"][2], shape=len(covariates))
+        if d.covariates:
+            gamma = pm.Normal("gamma", PRIORS["gamma"][1], PRIORS["gamma"][2], shape=len(d.covariates))
             mean = mean + pm.math.dot(a["x"], gamma)
         pm.Normal("a_void", mean, sigma2, observed=a["y_obs"])
     return model
 
 
 #: Compiled models of this process, by design and kept variables: numba's compilation takes
-#: 10-17 s a model and sampling a small data set less than a second, so `hai analyze`'s tests,
-#: the power analysis and the sweep (one design, many data sets) compile each model once.
+#: 10-17 s a model and sampling a small data set less than a second, so repeated analyses of one
+#: design (`hai analyze`'s tests, SBC's data sets) compile each model once. (The power analysis
+#: did not get faster with it: CHANGELOG.md, not yet explained.)
 _COMPILED: OrderedDict[tuple[Any, ...], Any] = OrderedDict()
 _COMPILED_KEPT = 8
 
@@ -213,8 +225,7 @@ def compiled_model(
     if hit is not None:
         _COMPILED.move_to_end(key)
         return hit.with_data(**d.arrays)
-    model = build_model(data, conditions, covariates, participant_level, spreads_by_condition)
-    compiled = nutpie.compile_pymc_model(model, var_names=list(var_names))
+    compiled = nutpie.compile_pymc_model(_model(d), var_names=list(var_names))
     _COMPILED[key] = compiled
     while len(_COMPILED) > _COMPILED_KEPT:
         _COMPILED.popitem(last=False)
@@ -247,7 +258,7 @@ def fit(
     draws = iterations - warmup
     cores = cores or max(1, min(chains, os.cpu_count() or 1))
     t0 = time.perf_counter()
-    kept = ["mu0", "mu1", "sigma0", "sigma1", "sigma2"] + (["gamma"] if covariates else []) + (["sigma_p"] if participant_level else [])
+    kept = [*SUMMARISED] + (["gamma"] if covariates else []) + (["sigma_p"] if participant_level else [])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         if sampler == "nutpie":

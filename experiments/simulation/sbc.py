@@ -94,11 +94,11 @@ def uniformity(r: np.ndarray, n_draws: int, bins: int) -> dict[str, Any]:
 def _compiled(cfg: SBCConfig, d: pd.DataFrame, y: np.ndarray) -> Any:
     """The model for this design with outcomes ``y``: compiled once per worker process
     (experiments/analysis/bayes.py keeps it; numba's compilation dominates a small fit)."""
-    from experiments.analysis.bayes import compiled_model
+    from experiments.analysis.bayes import SUMMARISED, compiled_model
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return compiled_model(d.assign(a_void=y), list(cfg.conditions), ["mu0", "mu1", "sigma0", "sigma1", "sigma2"])
+        return compiled_model(d.assign(a_void=y), list(cfg.conditions), SUMMARISED)
 
 
 def run_dataset(index: int, cfg: SBCConfig) -> dict[str, Any]:
