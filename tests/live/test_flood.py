@@ -13,6 +13,7 @@ import time
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
+from app.settings import Settings
 from evidence import walking_pair
 from hai_server import ServerProcess
 from hai_wsclient import KeyClient
@@ -57,7 +58,14 @@ def test_a_key_socket_flood_is_closed_and_the_others_miss_no_tick(start_server) 
     # reads it: the code is 4004 or absent; what must hold is that the server closed it.
     # The frame budget below the app (app/web/wsguard.py) may close it first: 1008.
     assert code in (4004, 1008, None), (sent, took, code)
-    assert 0.9 <= took < 4.0, took
+    # Each close has its own time: the app's after `ws_close_after_s` (1 s) over its message
+    # budget, the frame guard's after `ws_frame_close_after_s` (0.5 s) over its frame budget;
+    # with no code either may have closed it. Never before the earlier of the two.
+    limits = Settings()
+    soonest = {4004: limits.ws_close_after_s, 1008: limits.ws_frame_close_after_s}.get(
+        code, min(limits.ws_close_after_s, limits.ws_frame_close_after_s)
+    )
+    assert 0.9 * soonest <= took < 4.0, (took, code)
     mid = _missed(server, walkers)
     # Reconnecting at once, 300 times: rate-limited per token (HTTP 403 before the lookup).
     refused = 0
