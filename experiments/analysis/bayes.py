@@ -103,6 +103,8 @@ def _import_pymc():
 
 #: The parameters every fit summarises (a covariate fit adds gamma, a participant level sigma_p).
 SUMMARISED = ("mu0", "mu1", "sigma0", "sigma1", "sigma2")
+#: The model's variables with one value per trial or per participant (`_model`), by that dimension.
+LABELLED_BY = {"z0": "trial", "z1": "trial", "zp": "participant"}
 
 
 @dataclass(frozen=True)
@@ -117,11 +119,16 @@ class Design:
     spreads_by_condition: bool
     arrays: dict[str, np.ndarray]
 
-    @property
-    def key(self) -> tuple[Any, ...]:
-        # Not the number of rows: the compiled model takes arrays of any length (a seed of the power
-        # analysis or the sweep drops a task or two that another keeps), but not another set of trials.
-        return (self.conditions, self.trials, self.people, self.covariates, self.spreads_by_condition)
+    def key(self, var_names: Sequence[str]) -> tuple[Any, ...]:
+        """What a compiled model keeping ``var_names`` is specific to. Not the number of rows: it
+        takes arrays of any length (a seed of the power analysis drops a task or two that another
+        keeps). The number of trials and people, and their labels only if a kept variable is
+        labelled by them: the compiled model names its draws by the labels it was compiled with,
+        and the power analysis's seeds have 54 trials each but not the same ones."""
+        by_label = set(var_names) & set(LABELLED_BY)
+        trials = self.trials if any(LABELLED_BY[v] == "trial" for v in by_label) else len(self.trials)
+        people = self.people if any(LABELLED_BY[v] == "participant" for v in by_label) or self.people is None else len(self.people)
+        return (self.conditions, trials, people, self.covariates, self.spreads_by_condition, tuple(var_names))
 
 
 def design(
@@ -199,10 +206,10 @@ def _model(d: Design):
     return model
 
 
-#: Compiled models of this process, by design and kept variables: numba's compilation takes
-#: 10-17 s a model and sampling a small data set less than a second, so repeated analyses of one
-#: design (`hai analyze`'s tests, SBC's data sets) compile each model once. (The power analysis
-#: did not get faster with it: CHANGELOG.md, not yet explained.)
+#: Compiled models of this process, by `Design.key`: numba's compilation takes 4-10 s a model and
+#: sampling a power analysis's data set about 0.5 s, so repeated analyses of one design
+#: (`hai analyze`'s tests, SBC's data sets, the power analysis's and the sweep's seeds) compile
+#: each model once.
 _COMPILED: OrderedDict[tuple[Any, ...], Any] = OrderedDict()
 _COMPILED_KEPT = 8
 
@@ -220,7 +227,7 @@ def compiled_model(
     import nutpie
 
     d = design(data, conditions, covariates, participant_level, spreads_by_condition)
-    key = (d.key, tuple(var_names))
+    key = d.key(var_names)
     hit = _COMPILED.get(key)
     if hit is not None:
         _COMPILED.move_to_end(key)

@@ -125,22 +125,23 @@ def test_a_model_compiled_for_one_data_set_fits_another_as_a_fresh_compile_does(
     """The process keeps a compiled model per design (bayes.compiled_model) and gives it the
     next data set's arrays: its draws must be those of a model compiled for that data set.
     Every array differs between the two sets (outcomes, m, which condition and participant a
-    trial has, the covariate, and their length), in the model that uses them all."""
+    trial has, the covariate, and their length), and so do the labels of the trials and the
+    participants, in the model that uses them all."""
     from experiments.analysis import bayes
 
-    def planted(seed: int, shift: int) -> pd.DataFrame:
+    def planted(seed: int, shift: int, label: str) -> pd.DataFrame:
         d = _planted(seed=seed, trials=4)
         trial = d["trial_id"].map({t: k for k, t in enumerate(dict.fromkeys(d["trial_id"]))})
         conds = list(TRUE_MU0)
         return d.assign(
-            trial_id="t" + trial.astype(str),  # the same labels in both sets: one design
+            trial_id=label + "t" + trial.astype(str),  # as many trials and people in both sets: one design
             condition=[conds[(k + shift) % 3] for k in trial],
-            participant_id=[f"p{(k + shift) % 3}" for k in trial],
+            participant_id=[f"{label}p{(k + shift) % 3}" for k in trial],
             m=d["m"] + shift,
             order=(trial + shift) % 4 * 0.1,
         )
 
-    a, b = planted(1, 0), planted(2, 1).iloc[3:]  # b lacks three of a's rows, not a trial
+    a, b = planted(1, 0, "a"), planted(2, 1, "b").iloc[3:]  # b lacks three of a's rows, not a trial
     kw = dict(chains=1, iterations=120, warmup=60, seed=9, spreads_by_condition=True, participant_level=True, covariates=("order",))
     bayes._COMPILED.clear()
     fresh = fit(b, list(TRUE_MU0), **kw)
@@ -152,7 +153,12 @@ def test_a_model_compiled_for_one_data_set_fits_another_as_a_fresh_compile_does(
         np.testing.assert_array_equal(reused.draws[c]["mu1"], fresh.draws[c]["mu1"])
         np.testing.assert_array_equal(reused.draws[c]["mu0"], fresh.draws[c]["mu0"])
     assert reused.mcmc["gamma_mean"] == fresh.mcmc["gamma_mean"] and reused.mcmc["sigma_p_mean"] == fresh.mcmc["sigma_p_mean"]
-    # What fixes the shapes keys the cache: the trials and the participants, not the rows.
-    key = bayes.design(b, list(TRUE_MU0), ("order",), True, True).key
-    assert bayes.design(b.iloc[:-8], list(TRUE_MU0), ("order",), True, True).key != key
-    assert bayes.design(b.assign(participant_id="p0"), list(TRUE_MU0), ("order",), True, True).key != key
+
+    # What fixes the shapes keys the cache: the number of trials and participants, not the rows,
+    # and their labels only when a kept variable is labelled by them.
+    def key(data: pd.DataFrame, kept: tuple[str, ...] = bayes.SUMMARISED) -> tuple:
+        return bayes.design(data, list(TRUE_MU0), ("order",), True, True).key(kept)
+
+    assert key(b.iloc[:-8]) != key(b)
+    assert key(b.assign(participant_id="p0")) != key(b)
+    assert key(a) == key(b) and key(a, ("mu0", "z0")) != key(b, ("mu0", "z0")) and key(a, ("zp",)) != key(b, ("zp",))
