@@ -132,7 +132,9 @@ def test_two_servers_on_one_postgresql(pg_url: str, start_server, tmp_path: Path
         ticks = np.array([r["tick"] for r in rows])
         missed = srv.live(pid)["missed_ticks"]
         # 0 lost: every period from tick 0 to the pause has its row, or the server reported it missed.
-        assert (np.diff(ticks) >= 1).all() and len(rows) >= 30
+        # The visit walked its 2.5 s (50 periods) whatever the load; how many of them a starved
+        # loop missed is the sum's to bound, below.
+        assert (np.diff(ticks) >= 1).all() and int(ticks[-1]) + 1 >= 40, ticks[-1]
         assert int(ticks[-1]) + 1 - len(rows) == missed, f"{pid}: rows missing beyond the {missed} missed ticks"
         assert rows[-1]["event"] == "paused"
         total += len(rows)

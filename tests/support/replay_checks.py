@@ -14,6 +14,10 @@ from PIL import Image
 
 CANVASES = ("rp-first", "rp-top", "rp-plot", "rp-marks")
 FRAMES = ("#rp-viser-first", "#rp-viser-top")  # the 3D views: viser's client, framed
+#: Each step's wait: a screenshot or a frame of the two software-WebGL views took over 60 s with
+#: two suites side by side (load 20). A wait for a condition ends when it holds, so a long one
+#: costs a passing run nothing.
+STEP_MS = 240_000
 
 
 def canvas_hashes(page: Any) -> dict[str, str]:
@@ -29,7 +33,7 @@ def save_screenshot(page: Any, name: str) -> None:
         page.screenshot(path=str(out / name), full_page=True)
 
 
-def wait_until_idle(page: Any, timeout_ms: int = 60_000) -> None:
+def wait_until_idle(page: Any, timeout_ms: int = STEP_MS) -> None:
     """Until the page's thread runs animation frames again (ten in a row under 100 ms apart).
 
     The served page's 3D views (viser's client in same-origin frames, so on the page's
@@ -48,7 +52,8 @@ def wait_until_idle(page: Any, timeout_ms: int = 60_000) -> None:
 
 
 def check_replay_page(page: Any, screenshot: str | None = None) -> dict[str, Any]:
-    page.wait_for_function("() => window.__replay && window.__replay.ready", timeout=30_000)
+    page.set_default_timeout(STEP_MS)
+    page.wait_for_function("() => window.__replay && window.__replay.ready", timeout=STEP_MS)
     n = page.evaluate("() => Number(document.getElementById('rp-scrub').max) + 1")
     before, x0 = canvas_hashes(page), page.evaluate("() => window.__replay.cursorX")
     assert page.evaluate("() => window.__replay.index") == 0
@@ -72,7 +77,7 @@ def check_replay_page(page: Any, screenshot: str | None = None) -> dict[str, Any
     wait_until_idle(page)
     page.select_option("#rp-speed", "8")
     page.click("#rp-play")
-    page.wait_for_function("() => performance.now() - window.__replay.playStarted >= 1000 || !window.__replay.playing", timeout=30_000)
+    page.wait_for_function("() => performance.now() - window.__replay.playStarted >= 1000 || !window.__replay.playing", timeout=STEP_MS)
     # Pause, unless it reached the end of the trial first (then it stopped by itself).
     page.evaluate("() => { if (window.__replay.playing) document.getElementById('rp-play').click(); }")
     played, elapsed_ms = page.evaluate("() => [window.__replay.index, window.__replay.playStopped - window.__replay.playStarted]")
@@ -83,7 +88,7 @@ def check_replay_page(page: Any, screenshot: str | None = None) -> dict[str, Any
     return {"n": n, "played": played}
 
 
-def pixels(page: Any, selector: str, timeout_ms: float = 60_000) -> np.ndarray:
+def pixels(page: Any, selector: str, timeout_ms: float = STEP_MS) -> np.ndarray:
     """The element's pixels, cut from a screenshot of the page: an element screenshot first
     waits for the element to keep its box over two animation frames, which a page drawing a
     frame a second (load 16) did not do within Playwright's 30 s."""
@@ -92,7 +97,7 @@ def pixels(page: Any, selector: str, timeout_ms: float = 60_000) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.int16)
 
 
-def settled(page: Any, selector: str, timeout: float = 90.0) -> np.ndarray:
+def settled(page: Any, selector: str, timeout: float = STEP_MS / 1000) -> np.ndarray:
     """The frame's pixels once two screenshots 0.5 s apart agree (software WebGL on a loaded
     machine can take tens of seconds to compile the scene's shaders)."""
     deadline = time.monotonic() + timeout
@@ -109,7 +114,8 @@ def settled(page: Any, selector: str, timeout: float = 90.0) -> np.ndarray:
 def check_3d_views_follow(page: Any) -> dict[str, np.ndarray]:
     """Both viser players render the trial (not blank), and a mouse scrub to 80 % of the
     timeline moves both and puts viser's own time at the page's; returns the views at the start."""
-    page.wait_for_function("() => window.__replay3d && window.__replay3d.views.every((v) => v.shown === 0)", timeout=90_000)
+    page.set_default_timeout(STEP_MS)
+    page.wait_for_function("() => window.__replay3d && window.__replay3d.views.every((v) => v.shown === 0)", timeout=STEP_MS)
     start = {f: settled(page, f) for f in FRAMES}
     for f, px in start.items():
         # Rendered by WebGL, not blank: many distinct colours, not one fill.
@@ -120,7 +126,7 @@ def check_3d_views_follow(page: Any) -> dict[str, np.ndarray]:
     page.mouse.click(box["x"] + 0.8 * box["width"], box["y"] + box["height"] / 2)
     i = page.evaluate("() => window.__replay.index")
     assert i > 0.7 * n
-    page.wait_for_function(f"() => window.__replay3d.views.every((v) => v.shown === {i})", timeout=10_000)
+    page.wait_for_function(f"() => window.__replay3d.views.every((v) => v.shown === {i})", timeout=STEP_MS)
     for f in FRAMES:
         moved = settled(page, f)
         changed = (np.abs(moved - start[f]).max(axis=2) > 40).mean()

@@ -150,7 +150,12 @@ def steer_to_target(page: Any, server: ServerProcess, pid: str, timeout: float =
         hold(set())
 
 
-def test_a_trial_in_the_browser(server: ServerProcess, browser: Any, tmp_path: Path) -> None:
+def test_a_trial_in_the_browser(start_server, browser: Any, tmp_path: Path) -> None:
+    # Its own server, whose rows wait up to 2 s for the page's reports (0.6 s by default): this
+    # test checks that a report lands in its row and matches it; how late a starved page's
+    # reports come is `hai bench load --views`'s to measure (with two suites side by side, load
+    # 20, 209 of 431 rows got theirs within 0.6 s).
+    server: ServerProcess = start_server(env={"HAI_DRAWN_WAIT": "2.0"})
     p = server.add_participant("browser-1", "--no-familiarization", "--no-practice", "--conditions", "psi=0.01", "--seed", "6")
     targets = json.loads(server.query("SELECT targets FROM phases WHERE participant_id = ? AND phase = 'trial'", (p.id,))[0][0])
     page = open_page(browser, p)
