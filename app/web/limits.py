@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import time
 from collections import OrderedDict
-from typing import Any
 
 from starlette.requests import ClientDisconnect
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
@@ -122,8 +121,3 @@ class LoginLimiter:
             self._clients.popitem(last=False)
         self._level(b, now)
         b[0] -= 1.0
-
-
-def client_address(scope_or_request: Any) -> str:
-    client = getattr(scope_or_request, "client", None)
-    return client.host if client is not None else "unknown"
