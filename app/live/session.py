@@ -187,10 +187,8 @@ class LiveSession:
                     self.flow.skip_periods(n)
                     self.missed_ticks += n
                     stats.missed += n
-                self.lateness_ms.append(late * 1000.0)
-                stats.lateness_ms.append(late * 1000.0)
                 stats.ticks += 1
-                ended = self.tick(deadline)
+                ended = self.tick(deadline, late, stats)
                 k += 1
                 if ended:
                     return
@@ -200,8 +198,9 @@ class LiveSession:
             log.exception("participant %s: tick loop failed; pausing", self.pid)
             self.halt()
 
-    def tick(self, t: float) -> bool:
-        """One 50 ms period ending at t: the flow's tick, its row to the writer. True when the phase stops."""
+    def tick(self, t: float, late: float, stats: TickStats) -> bool:
+        """One 50 ms period ending at t, begun `late` s after it: the flow's tick, its row to the
+        writer, the histories. True when the phase stops."""
         res = self.flow.tick(t, time.time())
         self.hold_row(res.row, res.record.tick)
         self.send_state(t, res.record.tick, res.view)
@@ -209,6 +208,8 @@ class LiveSession:
         for cue in CUES:
             if cue in res.events:  # the same short cue in every condition; the row logs the event
                 self.post({"type": "cue", "cue": cue})
+        self.lateness_ms.append(late * 1000.0)
+        stats.lateness_ms.append(late * 1000.0)
         self.trails.participant.append((rec.participant.x, rec.participant.y))
         if rec.robot is not None:
             self.trails.robot.append((rec.robot.x, rec.robot.y))
