@@ -83,17 +83,10 @@ def insert_ignore_sql(table: str, columns: Sequence[str]) -> InsertIgnore:
     return InsertIgnore(table, tuple(columns))
 
 
-def insert_rows(conn: Connection, stmt: InsertIgnore, rows: Sequence[tuple[Any, ...]]) -> int:
-    """Insert many rows at once through the driver (the sample writer's hot path)."""
-    sql = stmt.sql(conn.dialect.name)
-    if len(rows) == 1:
-        return conn.exec_driver_sql(sql, rows[0]).rowcount
-    return conn.exec_driver_sql(sql, list(rows)).rowcount
-
-
 def insert_ignore(conn: Connection, table: str, values: dict[str, Any]) -> bool:
     """Insert one row unless its key exists; True if it was inserted (a compare-and-set)."""
-    return insert_rows(conn, insert_ignore_sql(table, list(values)), [tuple(values.values())]) == 1
+    sql = insert_ignore_sql(table, list(values)).sql(conn.dialect.name)
+    return conn.exec_driver_sql(sql, tuple(values.values())).rowcount == 1
 
 
 def now_sql(conn: Connection) -> str:

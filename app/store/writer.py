@@ -32,7 +32,7 @@ import numpy as np
 from sqlalchemy import Connection, Engine
 
 from app.flow.ops import Op
-from app.store.engine import insert_ignore_sql, insert_rows, is_transient
+from app.store.engine import insert_ignore_sql, is_transient
 from app.store.leases import held_for_write
 from app.store.tables import STORED_SAMPLE_COLUMNS
 
@@ -58,6 +58,8 @@ class WriterError(RuntimeError):
 class SampleWriter:
     def __init__(self, engine: Engine, interval: float, apply: Apply, *, max_rows: int = 200_000, pause_after: float = 45.0):
         self._engine = engine
+        # Rendered once for the driver: the commit's hot path is then the driver's executemany.
+        self._insert_sample = INSERT_SAMPLE.sql(engine.dialect.name)
         self._interval = interval
         self._apply = apply
         self.max_rows = max_rows
@@ -218,7 +220,7 @@ class SampleWriter:
                           "(this one stalled past it; that server continues from the last committed row)", pid, n)  # fmt: skip
             rows = [r for r in rows if r[0] in keep] if lost else rows
         if rows:
-            insert_rows(conn, INSERT_SAMPLE, rows)
+            conn.exec_driver_sql(self._insert_sample, rows[0] if len(rows) == 1 else rows)
         return len(rows)
 
     def _commit(self, rows: list[Row], queued: list[_Queued]) -> bool:
