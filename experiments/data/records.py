@@ -10,12 +10,10 @@ import math
 from collections.abc import Iterable, Sequence
 from typing import Any
 
-from experiments.data.schema import SAMPLE_COLUMNS, SAMPLE_LIVE_COLUMNS, TICK_SECONDS, join_events
+from experiments.data.schema import EVENT_SEPARATOR, EVENTS, SAMPLE_COLUMNS, SAMPLE_LIVE_COLUMNS, TICK_SECONDS
 from model.trial import TickRecord
 
 NAN = math.nan
-# Inside a cell, events read in the order they happen within the tick.
-EVENT_ORDER = ("task_start", "resumed", "focus_lost", "focus_gained", "late_input", "bumped", "reached", "skipped", "paused")
 
 
 def sample_row(
@@ -37,6 +35,9 @@ def sample_row(
     empty (docs/DATA.md); the still robot's pose is still logged in practice.
     """
     in_trial = phase == "trial"
+    events = {*extra_events, *rec.events}
+    if not events.issubset(EVENTS):
+        raise ValueError(f"unknown event {sorted(events.difference(EVENTS))}; known: {', '.join(EVENTS)}")
     p, r = rec.participant, rec.robot
     state = rec.robot_state if in_trial else None
     est = rec.robot_est if in_trial else None
@@ -65,7 +66,8 @@ def sample_row(
         "est_c": est[0] if est is not None else NAN,
         "est_a": est[1] if est is not None else NAN,
         "keys": keys,
-        "event": join_events([e for e in EVENT_ORDER if e in {*extra_events, *rec.events}]),
+        # Each event once, in the vocabulary's order (the order within a tick).
+        "event": EVENT_SEPARATOR.join([e for e in EVENTS if e in events]),
     }
     assert tuple(row) == SAMPLE_COLUMNS
     return row

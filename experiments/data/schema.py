@@ -34,8 +34,9 @@ MIN_FRAME_MOVE = 1e-3
 #: FieldConfig.stop_robot); the navigation metrics call reaching it a collision.
 COLLISION_DISTANCE: float = FieldConfig.model_fields["stop_robot"].default
 
-#: The events a row's `event` cell may hold (`;`-joined; docs/DATA.md says what each means).
-EVENTS: tuple[str, ...] = ("task_start", "reached", "paused", "resumed", "focus_lost", "focus_gained", "skipped", "bumped", "late_input")
+#: The events a row's `event` cell may hold (`;`-joined; docs/DATA.md says what each means),
+#: in the order a cell lists them: the order they happen within a tick.
+EVENTS: tuple[str, ...] = ("task_start", "resumed", "focus_lost", "focus_gained", "late_input", "bumped", "reached", "skipped", "paused")
 
 #: Hall (1966) proxemic zones, upper bounds in metres (as in HuNavSim's evaluator).
 ZONES: dict[str, float] = {"intimate": 0.45, "personal": 1.2, "social": 3.6}
@@ -305,17 +306,6 @@ def sort_conditions(conditions: Iterable[str]) -> list[str]:
 def is_pole_target(s: str) -> bool:
     """The target is a pole (a task with a fixed target, whose approach a_void measures)."""
     return kind_of(s) is POLE
-
-
-def join_events(events: Iterable[str]) -> str:
-    """``;``-joined events, each checked against the vocabulary, duplicates dropped."""
-    out: list[str] = []
-    for e in events:
-        if e not in EVENTS:
-            raise ValueError(f"unknown event {e!r}; known: {', '.join(EVENTS)}")
-        if e not in out:
-            out.append(e)
-    return EVENT_SEPARATOR.join(out)
 
 
 def split_events(s: str) -> tuple[str, ...]:

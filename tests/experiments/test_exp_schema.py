@@ -16,7 +16,6 @@ from experiments.data.schema import (
     TRIAL_COLUMNS,
     config_hash,
     format_keys,
-    join_events,
     sort_conditions,
     split_events,
 )
@@ -67,12 +66,25 @@ def test_conditions_sort_by_psi_then_rw() -> None:
     assert sort_conditions(["RW", "psi=0.01", "psi=0.001", "psi=0.005", "RW"]) == ["psi=0.001", "psi=0.005", "psi=0.01", "RW"]
 
 
+def test_a_rows_events_are_each_once_in_the_order_of_a_tick_and_of_the_vocabulary() -> None:
+    from experiments.data.records import sample_row
+    from model.geometry import Pose
+    from model.trial import TickRecord
+
+    rec = TickRecord(3, 1, "pole:2", (1.0, 2.0), Pose(0.0, 0.0, 0.0), None, None, None, ("reached", "task_start"))
+
+    def event(*extra: str) -> str:
+        row = sample_row(rec, participant_id="P", trial=1, condition="RW", psi=None, phase="trial", wall_time=0.0, extra_events=extra)
+        return str(row["event"])
+
+    assert event("paused", "resumed", "resumed") == "task_start;resumed;reached;paused"
+    with pytest.raises(ValueError, match="unknown event"):
+        event("jumped")
+
+
 def test_events_and_keys() -> None:
-    assert join_events(["resumed", "task_start", "resumed"]) == "resumed;task_start"
     assert split_events("paused;focus_lost") == ("paused", "focus_lost")
     assert split_events("") == ()
-    with pytest.raises(ValueError, match="unknown event"):
-        join_events(["jumped"])
     assert format_keys({"D", "ArrowUp"}) == "WD"
     assert format_keys([]) == ""
 
