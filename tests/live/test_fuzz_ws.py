@@ -378,8 +378,12 @@ def _check_the_bystander_was_never_disturbed_and_the_database_is_sound(pair: Pai
     pair.f_alive()
     a_live = server.live(pair.a_id)
     assert a_live["status"] == "running" and a_live["connected"] and a_live["malformed_messages"] == 0
-    # A's row for a tick after now is committed: so is every row before it (one writer, in order).
+    # Each session's tick and missed ticks at one moment (`live`), compared with its rows up to
+    # that tick: a loaded loop may miss a period after the moment, before the rows are read.
+    f_live = server.live(pair.f_id)
     now = int(a_live["tick"])
+    # A's row for a tick after now is committed: so is every row before it, A's and F's
+    # (one writer, in order).
     deadline = time.monotonic() + 20
     while (server.query("SELECT max(tick) FROM samples WHERE participant_id = ?", (pair.a_id,))[0][0] or -1) <= now:
         assert time.monotonic() < deadline, "the bystander's rows stopped being committed"
@@ -387,18 +391,20 @@ def _check_the_bystander_was_never_disturbed_and_the_database_is_sound(pair: Pai
     rows = server.samples(pair.a_id)
     assert {(r["phase"], r["trial"]) for r in rows} == {("trial", 1)}
     assert not any("paused" in r["event"] for r in rows)
+    rows = [r for r in rows if r["tick"] <= now]
     ticks = np.array([r["tick"] for r in rows])
-    assert_every_tick_logged(ticks, np.array([r["wall_time"] for r in rows]), server.live(pair.a_id)["missed_ticks"], min_rows=100)
+    assert_every_tick_logged(ticks, np.array([r["wall_time"] for r in rows]), a_live["missed_ticks"], min_rows=100)
     # F: every stored value finite and in the field; its own tick counts hold up too.
     f_rows = server.samples(pair.f_id)
     assert f_rows
     fld = Settings().field
+    current = (f_rows[-1]["phase"], f_rows[-1]["trial"])  # F's phase then (it reaches no target)
     gaps = 0
     for key in {(r["phase"], r["trial"]) for r in f_rows}:
-        t = np.array([r["tick"] for r in f_rows if (r["phase"], r["trial"]) == key])
+        t = np.array([r["tick"] for r in f_rows if (r["phase"], r["trial"]) == key and (key != current or r["tick"] <= f_live["tick"])])
         assert t[0] == 0 and (np.diff(t) >= 1).all()
         gaps += int((np.diff(t) - 1).sum())
-    assert gaps == server.live(pair.f_id)["missed_ticks"]
+    assert gaps == f_live["missed_ticks"], (gaps, f_live)
     for r in f_rows:
         for c in ("px", "py", "p_yaw", "p_face_yaw", "t", "wall_time"):
             assert math.isfinite(r[c]), (c, dict(r))

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from hai_server import ServerProcess
-from replay_checks import FRAMES, check_3d_views_follow, check_replay_page, save_screenshot, settled
+from replay_checks import FRAMES, STEP_MS, check_3d_views_follow, check_replay_page, save_screenshot, settled
 
 pytestmark = pytest.mark.browser
 
@@ -23,9 +23,9 @@ def _drive_short_trial(server: ServerProcess, browser: Any, pid: str) -> None:
     p = server.add_participant(pid, "--no-familiarization", "--no-practice", "--conditions", "psi=0.01")
     page = browser.new_page(viewport={"width": 640, "height": 360})
     page.goto(p.link)
-    page.wait_for_function("() => window.__hai && window.__hai.viewReady && window.__hai.screen !== 'waiting'", timeout=30_000)
+    page.wait_for_function("() => window.__hai && window.__hai.viewReady && window.__hai.screen !== 'waiting'", timeout=STEP_MS)
     page.keyboard.press("Enter")
-    page.wait_for_function("() => window.__hai && window.__hai.screen === 'running'", timeout=30_000)
+    page.wait_for_function("() => window.__hai && window.__hai.screen === 'running'", timeout=STEP_MS)
     for keys, seconds in ((("w",), 2.5), (("w", "a"), 1.5), (("w",), 1.5)):
         for k in keys:
             page.keyboard.down(k)
@@ -34,7 +34,7 @@ def _drive_short_trial(server: ServerProcess, browser: Any, pid: str) -> None:
             page.keyboard.up(k)
     r = httpx.post(f"{server.base_url}/admin/api/participants/{pid}/abort-trial", headers={"Authorization": f"Bearer {server.admin_token}"})
     assert r.json()["aborted"] is True
-    page.wait_for_url(f"**{p.path}/questionnaire/1", timeout=30_000)
+    page.wait_for_url(f"**{p.path}/questionnaire/1", timeout=STEP_MS)
     page.close()
 
 
@@ -57,7 +57,7 @@ def test_replay_page_plays_the_trial_in_viser_and_follows_the_timeline(start_ser
     save_screenshot(page, "replay.png")
     # Scrubbing back to the start brings the first view back to where it began.
     page.evaluate("() => window.__replay.seek(0)")
-    page.wait_for_function("() => window.__replay3d.views.every((v) => v.shown === 0)", timeout=10_000)
+    page.wait_for_function("() => window.__replay3d.views.every((v) => v.shown === 0)", timeout=STEP_MS)
     back = settled(page, FRAMES[0])
     assert (np.abs(back - start[FRAMES[0]]).max(axis=2) > 40).mean() < 0.01
     # The 2D player below still plays (timeline, plots, the folded 2D views).
@@ -65,7 +65,7 @@ def test_replay_page_plays_the_trial_in_viser_and_follows_the_timeline(start_ser
     # Paused again, the 3D views are shown (also where slow WebGL set them aside) at the paused tick.
     page.wait_for_function(
         "() => window.__replay3d.views.every((v) => v.shown === window.__replay.index && v.frame.closest('figure').style.contentVisibility === '')",
-        timeout=10_000,
+        timeout=STEP_MS,
     )
     assert errors == [], errors
     ctx.close()

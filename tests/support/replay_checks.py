@@ -33,24 +33,6 @@ def save_screenshot(page: Any, name: str) -> None:
         page.screenshot(path=str(out / name), full_page=True)
 
 
-def wait_until_idle(page: Any, timeout_ms: int = STEP_MS) -> None:
-    """Until the page's thread runs animation frames again (ten in a row under 100 ms apart).
-
-    The served page's 3D views (viser's client in same-origin frames, so on the page's
-    thread) compile their shaders and re-render after a scrub; with Chromium's software
-    WebGL that holds the thread for seconds. The 2D player keeps time by the clock, but
-    only on frames it gets, so timing it starts once the views are done.
-    """
-    page.wait_for_function(
-        """() => new Promise((done) => {
-            let last = performance.now(), fast = 0;
-            function f(now) { fast = now - last < 100 ? fast + 1 : 0; last = now; if (fast >= 10) done(true); else requestAnimationFrame(f); }
-            requestAnimationFrame(f);
-        })""",
-        timeout=timeout_ms,
-    )
-
-
 def check_replay_page(page: Any, screenshot: str | None = None) -> dict[str, Any]:
     page.set_default_timeout(STEP_MS)
     page.wait_for_function("() => window.__replay && window.__replay.ready", timeout=STEP_MS)
@@ -72,9 +54,10 @@ def check_replay_page(page: Any, screenshot: str | None = None) -> dict[str, Any
         save_screenshot(page, screenshot)
     # Play at x8 from the start: the index keeps the page's clock (160 ticks a second),
     # however seldom the page gets a frame (the 3D views' software WebGL holds its thread
-    # for up to a second at a time). Paused after a second of the page's own time.
+    # for seconds at a time; with two suites side by side it never drew ten frames in a row
+    # within 100 ms of each other for 240 s), and the pause takes the clock's index.
+    # Paused after a second of the page's own time.
     page.evaluate("() => window.__replay.seek(0)")
-    wait_until_idle(page)
     page.select_option("#rp-speed", "8")
     page.click("#rp-play")
     page.wait_for_function("() => performance.now() - window.__replay.playStarted >= 1000 || !window.__replay.playing", timeout=STEP_MS)
