@@ -5,6 +5,10 @@ calls; how much participants differ is not in the literature. We scale the SDs o
 clearance, the social gain and the heading deadband by one factor and pick the factor
 whose simulated RW trials (13 per seed, the paper's count) come closest to the paper's RW
 per-trial SDs: a_void 0.08 and movement 12.24 m. The psi conditions are never run here.
+A factor scales today's `PopulationConfig` (whose SDs are the calibrated ones, factor 3 of
+the first run), so 1.0 is the population as it is:
+
+    .venv/bin/python -m experiments.simulation.calibrate      # one line per factor
 """
 
 from __future__ import annotations
@@ -51,3 +55,8 @@ def calibrate(factors: Sequence[float] = (0.5, 1.0, 2.0, 3.0), seeds: Sequence[i
         ) ** 2
         rows.append({"factor": f, **r, "miss": miss})
     return rows
+
+
+if __name__ == "__main__":
+    for row in calibrate():
+        print("  ".join(f"{k} {v:.4g}" for k, v in row.items()))
