@@ -16,7 +16,7 @@ from typing import Any
 
 import httpx
 import pytest
-from hypothesis import HealthCheck, event, given, settings, strategies as st
+from hypothesis import HealthCheck, event, example, given, settings, strategies as st
 
 from admin_helpers import consistency_problems, csrf, field_errors, login, participant_ids, rows_of, stored
 from hai_server import ADMIN_TOKEN, ServerProcess
@@ -252,7 +252,9 @@ def test_fuzz_json_api(server: ServerProcess, doc: dict[str, Any], extra: dict[s
 
 
 # The participant's own ID (as typed, with stray spaces, in the wrong case) comes up often,
-# so that the fuzz reaches the success branch too; the test checks that it did.
+# and two explicit examples withdraw for certain: in one random run only 14 of 120 draws sent
+# the session's token from an allowed origin, none of them with the ID, so the success branch
+# went untried; the test checks that it ran.
 confirms = st.one_of(values, st.sampled_from(["F-keep", " F-keep ", "F-keep\n", "f-keep", "F-kee", "F-keep2"]))
 
 
@@ -263,6 +265,8 @@ def test_fuzz_withdraw_and_control_forms(server: ServerProcess, admin: Any) -> N
     @given(
         confirm=confirms, csrf_token=st.one_of(st.none(), st.none(), values), origin=st.sampled_from(["null", None, "https://evil.example"])
     )
+    @example(confirm="F-keep", csrf_token=None, origin=None)
+    @example(confirm=" F-keep\n", csrf_token=None, origin="null")
     def one(confirm: str, csrf_token: str | None, origin: str | None) -> None:
         pid = "F-keep"
         if stored(server.data_dir, pid) is None:
