@@ -125,9 +125,9 @@ class Design:
         keeps). The number of trials and people, and their labels only if a kept variable is
         labelled by them: the compiled model names its draws by the labels it was compiled with,
         and the power analysis's seeds have 54 trials each but not the same ones."""
-        by_label = set(var_names) & set(LABELLED_BY)
-        trials = self.trials if any(LABELLED_BY[v] == "trial" for v in by_label) else len(self.trials)
-        people = self.people if any(LABELLED_BY[v] == "participant" for v in by_label) or self.people is None else len(self.people)
+        labelled = {LABELLED_BY[v] for v in var_names if v in LABELLED_BY}
+        trials = self.trials if "trial" in labelled else len(self.trials)
+        people = self.people if self.people is None or "participant" in labelled else len(self.people)
         return (self.conditions, trials, people, self.covariates, self.spreads_by_condition, tuple(var_names))
 
 
