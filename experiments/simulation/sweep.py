@@ -219,7 +219,12 @@ def run_sweep(
     t0 = time.perf_counter()
     load_before = os.getloadavg()
     if todo:
-        _run_on_dask(todo, cfg, out, scheduler, workers, progress)
+        require_analysis("hai simulate sweep", ("dask", "distributed", "pymc", "arviz"))
+        from experiments.simulation.cluster import run_all
+
+        jobs = [(s, cfg) for s in todo]
+        for res in run_all(run_seed, jobs, workers=workers or os.cpu_count() or 1, scheduler=scheduler, progress=progress, desc="seeds"):
+            _write_json(_seed_file(out, res["seed"]), res)
     wall = time.perf_counter() - t0
     results = [json.loads(_seed_file(out, s).read_text(encoding="utf-8")) for s in wanted]
     per_seed = pd.DataFrame([r for res in results for r in res["rows"]], columns=list(PER_SEED_COLUMNS))
@@ -235,31 +240,3 @@ def run_sweep(
         "scheduler": scheduler or "local",
     })  # fmt: skip
     return summary
-
-
-def _run_on_dask(todo: list[int], cfg: SweepConfig, out: Path, scheduler: str | None, workers: int | None, progress: bool) -> None:
-    require_analysis("hai simulate sweep", ("dask", "distributed", "pymc", "arviz"))
-    import dask
-    from dask.distributed import Client, LocalCluster, as_completed
-    from tqdm import tqdm
-
-    cluster = None
-    if scheduler:
-        client = Client(scheduler)
-    else:
-        n = workers or os.cpu_count() or 1
-        # One single-threaded process per core: the simulation is pure Python (GIL-bound).
-        with dask.config.set({"distributed.worker.daemon": False}):
-            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0")
-        client = Client(cluster)
-    try:
-        futures = [client.submit(run_seed, s, cfg, key=f"seed-{s}", pure=False) for s in todo]
-        with tqdm(total=len(futures), desc="seeds", disable=not progress) as bar:
-            for fut in as_completed(futures):
-                res = fut.result()  # re-raises a seed's error here, with its traceback
-                _write_json(_seed_file(out, res["seed"]), res)
-                bar.update(1)
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()

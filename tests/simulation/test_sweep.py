@@ -16,14 +16,18 @@ TINY = SweepConfig(counts=(2, 2, 2, 2), participants=4, chains=2, iterations=300
 
 
 def test_a_sweep_writes_its_tables_and_resumes(tmp_path: Path) -> None:
-    # One seed, then resumed to two: each run is one Dask worker simulating and fitting
-    # one seed (about 30 s, most of it the worker's start and PyMC's compilation).
+    # One seed, then resumed to two, on one running Dask scheduler (`--scheduler`) with one
+    # worker: the worker compiles PyMC's model for the first seed and keeps it for the second.
+    from dask.distributed import LocalCluster
+
     out = tmp_path / "sw"
-    run_sweep(out, 1, TINY, workers=1, progress=False)
-    assert sorted(pd.read_csv(out / "per_seed.csv")["seed"].unique()) == [1]
-    before = (out / "seeds" / "seed-0001.json").stat().st_mtime_ns
-    summary = run_sweep(out, 2, TINY, workers=1, progress=False)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
+        run_sweep(out, 1, TINY, scheduler=cluster.scheduler_address, progress=False)
+        assert sorted(pd.read_csv(out / "per_seed.csv")["seed"].unique()) == [1]
+        before = (out / "seeds" / "seed-0001.json").stat().st_mtime_ns
+        summary = run_sweep(out, 2, TINY, scheduler=cluster.scheduler_address, progress=False)
     info = json.loads((out / "sweep.json").read_text())
+    assert info["scheduler"] == cluster.scheduler_address
     assert info["ran_now"] == [2]  # the finished seed is kept, only the new one runs
     assert (out / "seeds" / "seed-0001.json").stat().st_mtime_ns == before
     per = pd.read_csv(out / "per_seed.csv")
