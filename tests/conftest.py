@@ -96,6 +96,8 @@ GROUPS_ENV = "HAI_TEST_XDIST_GROUPS"
 
 #: pytest's cache key of each test's last duration (setup, call and teardown), for the order above.
 DURATIONS_KEY = "hai/durations"
+#: Playwright's default wait in every browser test (its own is 30 s).
+PAGE_WAIT_MS = 120_000
 _durations: dict[str, float] = {}
 
 
@@ -234,6 +236,21 @@ def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
         b = p.chromium.launch(
             executable_path=str(niced_chromium(tmp_path_factory.mktemp("chromium"), path)), headless=True, args=CHROMIUM_ARGS
         )
+        # Every Playwright wait in a test waits for a page to get somewhere; the bounds a test
+        # holds are numbers it asserts. Playwright's 30 s ran out at a load of 32 on two cores.
+        new_context, new_page = b.new_context, b.new_page
+
+        def patient_context(**kw: Any) -> Any:
+            ctx = new_context(**kw)
+            ctx.set_default_timeout(PAGE_WAIT_MS)
+            return ctx
+
+        def patient_page(**kw: Any) -> Any:
+            page = new_page(**kw)
+            page.set_default_timeout(PAGE_WAIT_MS)
+            return page
+
+        b.new_context, b.new_page = patient_context, patient_page
         try:
             yield b
         finally:

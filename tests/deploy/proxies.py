@@ -93,7 +93,7 @@ class Proxy:
     def __init__(self, proc: subprocess.Popen[bytes], url: str, log: Path):
         self.proc, self.url, self.log = proc, url, log
 
-    def wait_up(self, cafile: str, timeout: float = 20.0) -> Proxy:
+    def wait_up(self, cafile: str, timeout: float = 120.0) -> Proxy:
         verify = ssl.create_default_context(cafile=cafile)
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:

@@ -6,8 +6,8 @@
 
 The fast tier (tests marked ``fast`` by tests/conftest.py) is pure CPU: it runs on every
 core (pytest-xdist; `FAST_WORKERS`, default auto). The rest waits on servers, browsers and
-PostgreSQL in real time, so more workers than cores help: `REST_WORKERS`, default 3 (1 runs
-it serially). tests/conftest.py keeps a file's tests on one worker and the browser tests in
+PostgreSQL in real time, so more workers than cores help: `REST_WORKERS`, default 3 on an idle machine and fewer
+on a busy one (below; 1 runs it serially). tests/conftest.py keeps a file's tests on one worker and the browser tests in
 two lanes, and starts the longest groups first. The last line is the whole suite's count,
 "suite: N passed, N failed", which CI reads.
 """
@@ -15,6 +15,7 @@ two lanes, and starts the longest groups first. The last line is the whole suite
 from __future__ import annotations
 
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -27,7 +28,30 @@ REPO = Path(__file__).resolve().parents[2]
 #: Targets of issue 25 on the 2-core test machine, in seconds.
 FAST_TARGET_S, WHOLE_TARGET_S = 180, 600
 FAST_WORKERS = os.environ.get("FAST_WORKERS", "auto")
-REST_WORKERS = os.environ.get("REST_WORKERS", "3")
+REST_WORKERS = os.environ.get("REST_WORKERS", "")
+
+
+def rest_workers(other_cores: float) -> str:
+    """The rest tier's workers, given how many cores other work kept busy during the fast tier:
+    3 on an otherwise idle machine, 2 when others used a core, 1 when they used two. Two
+    suites side by side with 3 workers each reached a load of 32 on two cores, and real-time
+    waits (a server's start, a page's click) ran out."""
+    return "3" if other_cores < 1 else "2" if other_cores < 2 else "1"
+
+
+def _busy_seconds() -> float | None:
+    """CPU seconds the whole machine has spent busy (Linux /proc/stat), or None elsewhere."""
+    try:
+        fields = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    except (OSError, ValueError):
+        return None
+    busy = sum(fields[:3]) + sum(fields[5:8])  # user nice system, irq softirq steal (not idle, iowait)
+    return busy / os.sysconf("SC_CLK_TCK")
+
+
+def _children_seconds() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
 
 
 @dataclass
@@ -72,9 +96,14 @@ def main(argv: list[str]) -> int:
         # TIERS_JUNIT_DIR keeps the JUnit XML of both runs (every test's time) for a look afterwards.
         out = Path(os.environ.get("TIERS_JUNIT_DIR") or tmp)
         out.mkdir(parents=True, exist_ok=True)
+        busy0, ours0 = _busy_seconds(), _children_seconds()
         runs = [_pytest("fast tier", ["-m", "fast", *_workers(FAST_WORKERS)], out / "fast.xml")]
+        busy1, ours1 = _busy_seconds(), _children_seconds()
         if argv[:1] != ["fast"]:
-            runs.append(_pytest("the rest", ["-m", "not fast", *_workers(REST_WORKERS)], out / "rest.xml"))
+            other = 0.0 if busy0 is None or busy1 is None else max(0.0, (busy1 - busy0) - (ours1 - ours0)) / runs[0].seconds
+            n = REST_WORKERS or rest_workers(other)
+            print(f"the rest: {n} workers (other work used {other:.1f} of {os.cpu_count()} cores during the fast tier)", flush=True)
+            runs.append(_pytest("the rest", ["-m", "not fast", *_workers(n)], out / "rest.xml"))
     print(_line("fast tier", runs[:1], FAST_TARGET_S))
     if len(runs) > 1:
         print(_line("whole suite", runs, WHOLE_TARGET_S))
