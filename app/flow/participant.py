@@ -22,7 +22,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field as dc_field, replace
 from enum import StrEnum
 from types import MappingProxyType
-from typing import Any, Literal
+from typing import Literal
 
 from app.flow import ops
 from app.flow.avatar import NOTHING, KeyInput, integrate
@@ -91,7 +91,7 @@ class Transition:
 
 @dataclass(frozen=True)
 class TickResult:
-    row: tuple[Any, ...]  # the samples row, the core column order (docs/DATA.md)
+    row: records.StoredRow  # the samples row (docs/DATA.md)
     record: TickRecord
     task_ended: bool
     transition: Transition | None  # FINISH or PAUSE, to be accepted

@@ -33,8 +33,7 @@ from app.live.screens import progress_message, screen_message
 from app.live.wire import LiveSnapshot, PoseOut, StatePoint
 from app.settings import Settings
 from app.store import Store
-from experiments.data.records import DRAWN_COLUMNS, with_drawn
-from experiments.data.schema import SERVER_SAMPLE_COLUMNS
+from experiments.data.records import Drawn, StoredRow
 from model.params import DT
 
 #: Events the page marks with a short, neutral cue (static/participant.js): a task's
@@ -71,12 +70,12 @@ class LiveSession:
     lease_valid: Callable[[], bool] = lambda: True  # False: another server may serve them now
     # A stale lease's pause row (and the tick's transition), held until the lease is known:
     # another server may serve this participant by now (`fence`).
-    fenced: tuple[tuple[Any, ...], Transition | None] | None = None
+    fenced: tuple[StoredRow, Transition | None] | None = None
     # The stream's segment: a new one whenever the flow (not the input) sets the pose (a
     # new step, a start or resume), so the page knows to take the server's pose.
     seg: int = 0
     drawn_wait: float = Settings.model_fields["drawn_wait"].default  # the runtime passes the server's
-    pending: deque[tuple[tuple[int, int], tuple[Any, ...], float]] = dc_field(default_factory=deque)  # (seg, tick), row, held until
+    pending: deque[tuple[tuple[int, int], StoredRow, float]] = dc_field(default_factory=deque)  # (seg, tick), row, held until
     reports: bool = False  # this page reports what it drew (its rows wait for the report)
     drawn_rows: int = 0  # rows that went out with the page's report
     drawn_bad: int = 0  # reports the kinematics cannot explain
@@ -290,7 +289,7 @@ class LiveSession:
             "target": view.target, "running": view.running, "ack": view.ack,
         }, droppable=t is not None)  # fmt: skip
 
-    def hold_row(self, row: tuple[Any, ...], tick: int) -> None:
+    def hold_row(self, row: StoredRow, tick: int) -> None:
         """A tick's row waits (at most `drawn_wait`) for the page's report of what it drew then."""
         if self.key_ws is None or not self.reports or self.drawn_wait <= 0:
             self.release_rows(flush=True)
@@ -304,7 +303,7 @@ class LiveSession:
         now = time.monotonic()
         while self.pending:
             key, row, until = self.pending[0]
-            if not (flush or row[_DRAWN_FILLED] is not None or until <= now):
+            if not (flush or row.drawn is not None or until <= now):
                 return
             self.pending.popleft()
             self.store.append(row)
@@ -317,14 +316,14 @@ class LiveSession:
             if key != (m.seg, m.tick):
                 continue
             x, y, yaw, face = m.pose
-            px, py = row[_PX], row[_PY]
+            px, py = row.sample.px, row.sample.py
             f = self.flow.settings.field
             if math.hypot(x - px, y - py) > max_error or abs(x) > f.width / 2 + 0.5 or abs(y) > f.height / 2 + 0.5:
                 self.drawn_bad += 1
                 return False
             robot = m.robot if m.robot is not None else (None, None, None)
             head = m.head if m.head is not None else (None,) * 7
-            self.pending[i] = (key, with_drawn(row, (x, y, yaw, face, *robot, m.age, *head)), until)
+            self.pending[i] = (key, row._replace(drawn=Drawn(x, y, yaw, face, *robot, m.age, *head)), until)
             self.drawn_rows += 1
             break
         self.release_rows()
@@ -401,10 +400,8 @@ class LiveSession:
 # msgspec's encoder: a fifth of json.dumps's time on a state, and NaN as null (json.dumps writes
 # NaN, which the page's JSON.parse refuses).
 _encode = msgspec.json.Encoder().encode
-_PX, _PY = SERVER_SAMPLE_COLUMNS.index("px"), SERVER_SAMPLE_COLUMNS.index("py")
 # A second of the stream: a page further behind than this is not reading.
 MAX_IN_FLIGHT = 20
-_DRAWN_FILLED = SERVER_SAMPLE_COLUMNS.index(DRAWN_COLUMNS[0])
 
 
 def send_now(ws: WebSocket, msg: dict[str, Any]) -> bool:

@@ -75,7 +75,7 @@ def test_a_rows_events_are_each_once_in_the_order_of_a_tick_and_of_the_vocabular
 
     def event(*extra: str) -> str:
         row = sample_row(rec, participant_id="P", trial=1, condition="RW", psi=None, phase="trial", wall_time=0.0, extra_events=extra)
-        return str(row["event"])
+        return row.event
 
     assert event("paused", "resumed", "resumed") == "task_start;resumed;reached;paused"
     with pytest.raises(ValueError, match="unknown event"):

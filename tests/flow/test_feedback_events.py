@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from experiments.data.schema import SERVER_SAMPLE_COLUMNS, split_events
+from experiments.data.schema import split_events
 from flows import Clock, fresh, start
 
 
@@ -10,7 +10,7 @@ def _events(flow, clock, n: int) -> list[tuple[str, ...]]:
     out = []
     for _ in range(n):
         res = flow.tick(*clock.tick())
-        logged = split_events(dict(zip(SERVER_SAMPLE_COLUMNS, res.row))["event"])
+        logged = split_events(res.row.sample.event)
         assert res.events == set(logged), (res.events, logged)  # the live loop's cues read these, the row is what is logged
         out.append(logged)
     return out

@@ -71,15 +71,13 @@ def test_a_stick_walks_at_its_fraction_of_the_keyboard_speed() -> None:
 
 
 def test_the_flow_integrates_a_stick_and_logs_it() -> None:
-    from experiments.data.records import DRAWN_START
-
     flow, clock = fresh(), Clock()
     start(flow, clock)
     x0 = flow.pose.x
     flow.stick_change(0.5, 0.0, clock.mono)
     rows = [flow.tick(*clock.tick()).row for _ in range(20)]
     assert flow.pose.x - x0 == pytest.approx(0.5 * F.walk_speed * 1.0, abs=1e-9)
-    assert rows[-1][DRAWN_START - 2 : DRAWN_START] == (0.5, 0.0)  # stick_fwd, stick_turn
+    assert (rows[-1].stick_fwd, rows[-1].stick_turn) == (0.5, 0.0)
     pose, _ = integrate(flow.pose, Held(fwd=0.5), [], 0.0, 1.0, F, None)
     assert pose.x - flow.pose.x == pytest.approx(0.5 * F.walk_speed, abs=1e-9)
 
@@ -89,9 +87,6 @@ def test_a_tap_that_arrives_after_its_row_marks_the_row_that_puts_it_back() -> N
     # changes reach the server after that tick's row was logged. That row walked the whole
     # 50 ms; the next one puts the gap where it happened, so its step is short by the gap and
     # it says so (`late_input`), which a step-length analysis needs to leave such rows out.
-    from experiments.data.schema import SERVER_SAMPLE_COLUMNS
-
-    ev = SERVER_SAMPLE_COLUMNS.index("event")
     flow, clock = fresh(), Clock()
     start(flow, clock)
     t0 = clock.mono
@@ -101,8 +96,8 @@ def test_a_tap_that_arrives_after_its_row_marks_the_row_that_puts_it_back() -> N
     flow.key_change("", tap)
     flow.key_change("W", tap + 0.02)
     rows += [flow.tick(*clock.tick()).row for _ in range(5)]
-    events = [r[ev] for r in rows]
+    events = [r.sample.event for r in rows]
     assert "late_input" in events[10] and not any("late_input" in e for e in events[:10] + events[11:])
-    xs = [r[SERVER_SAMPLE_COLUMNS.index("px")] for r in rows]
+    xs = [r.sample.px for r in rows]
     assert xs[10] - xs[9] == pytest.approx(F.walk_speed * (0.05 - 0.02), abs=1e-9)
     assert xs[11] - xs[10] == pytest.approx(F.walk_speed * 0.05, abs=1e-9)

@@ -24,14 +24,15 @@ from app.flow import (
     SubmitQuestionnaire,
 )
 from app.flow.ops import SetLifecycle
+from experiments.data.records import StoredRow
 from experiments.data.schema import SERVER_SAMPLE_COLUMNS
 from flows import FAM, PRACTICE, SETTINGS, Clock, finish_phase, fresh, questionnaire, start, trial
 
 ANSWERS = {"safety": "5", "comments": "fine"}
 
 
-def _row(row: tuple) -> dict:
-    return dict(zip(SERVER_SAMPLE_COLUMNS, row))
+def _row(row: StoredRow) -> dict:
+    return dict(zip(SERVER_SAMPLE_COLUMNS, row.cells()))
 
 
 def test_a_new_participant_sees_the_instructions_of_their_first_step() -> None:

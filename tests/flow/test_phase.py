@@ -19,11 +19,11 @@ START = Pose(*SETTINGS.field.start)
 
 
 def sample_row(pid: str, ph: PhaseState, rec: TickRecord, wall: float, face: float, keys: str, extra: list[str]) -> tuple[object, ...]:
-    """The row the flow's tick stores for `rec` in phase `ph` (`ParticipantFlow.tick`)."""
+    """The cells the flow's tick stores for `rec` in phase `ph` (`ParticipantFlow.tick`)."""
     return stored_row(
         rec, participant_id=pid, trial=ph.trial, condition=ph.label, psi=ph.psi, phase=ph.kind, wall_time=wall,
         face_yaw=face, keys=keys, extra_events=extra, stick=(0.0, 0.0),
-    )  # fmt: skip
+    ).cells()  # fmt: skip
 
 
 def test_rows_have_the_spec_columns_and_empty_robot_state_outside_trials() -> None:

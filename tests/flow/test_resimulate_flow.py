@@ -37,7 +37,7 @@ def _walk(flow: ParticipantFlow, clock: Clock, rows: list[tuple], n: int, keys: 
     flow.key_change(keys, clock.mono)
     for _ in range(n):
         res = flow.tick(*clock.tick())
-        rows.append(res.row)
+        rows.append(res.row.cells())
         if res.transition is not None:
             flow.accept(res.transition)
             return

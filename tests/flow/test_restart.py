@@ -10,7 +10,6 @@ import pytest
 
 from app.flow import END, Advance, EndPhase, ParticipantFlow, PhaseStatus, SessionStatus, Step, StepKind
 from app.schemas import LastSample
-from experiments.data.schema import SAMPLE_COLUMNS
 from flows import FAM, PRACTICE, SETTINGS, Clock, plan_for, questionnaire, snapshot, trial
 
 STEPS = plan_for().steps  # familiarization, practice, trial 1, questionnaire 1, trial 2, questionnaire 2, end
@@ -49,8 +48,8 @@ def test_restart_in_a_running_phase_continues_it_like_a_pause(step: Step) -> Non
     clock = Clock()
     tr = flow.start(clock.wall, clock.mono)
     flow.accept(tr)
-    row = flow.tick(*clock.tick()).row
-    assert (row[9], row[SAMPLE_COLUMNS.index("event")]) == (58, "resumed")  # tick, event: no second task_start
+    row = flow.tick(*clock.tick()).row.sample
+    assert (row.tick, row.event) == (58, "resumed")  # no second task_start
 
 
 @pytest.mark.parametrize("step", [s for s in STEPS if s.is_phase], ids=lambda s: s.key)

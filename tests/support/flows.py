@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from app.flow import ParticipantFlow, Plan, Step, StepKind, Transition, make_plan
 from app.schemas import Condition, LastSample, ParticipantRecord, ParticipantSnapshot, PhaseRecord, StudyConfig
 from app.settings import Settings
+from experiments.data.records import StoredRow
 from model.params import DT
 
 SETTINGS = Settings(familiarization_walks=2, practice_walks=2)
@@ -104,7 +105,7 @@ def start(flow: ParticipantFlow, clock: Clock) -> Transition:
     return tr
 
 
-def finish_phase(flow: ParticipantFlow, clock: Clock) -> tuple[list[tuple], Transition]:
+def finish_phase(flow: ParticipantFlow, clock: Clock) -> tuple[list[StoredRow], Transition]:
     """Start the current phase and skip every task: its rows and the transition that ended it."""
     start(flow, clock)
     rows = []
