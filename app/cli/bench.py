@@ -172,6 +172,11 @@ def bench_perception(
         "--sources",
         help="replay each part of the perception on the same ticks: what each costs, and the judgment calls halved and doubled",
     ),
+    visibility: bool = typer.Option(
+        False,
+        "--visibility",
+        help="the same people and trials with the 90 deg field of view and all-seeing: a_void, movement, share in view",
+    ),
     out: Path | None = typer.Option(None, "--out", help="also write the result (JSON)"),
 ) -> None:
     """The simulated participant's perception against the truth: within 3.6 m, the correlation of
@@ -181,7 +186,21 @@ def bench_perception(
 
     if locomotion not in ("keyboard", "treadmill"):
         fail(f"--locomotion must be keyboard or treadmill; got {locomotion!r}")
-    if sources:
+    if sources and visibility:
+        fail("--sources and --visibility are two runs: give one")
+    if visibility:
+        from experiments.simulation.perception import visibility_effect, visibility_summary
+
+        r = visibility_summary(visibility_effect(_seeds(seeds), locomotion=locomotion))
+        if not json_out:
+            typer.echo(f"the 90 deg field of view minus all-seeing, paired by seed over {len(r['seeds'])} seeds (mean [95 % interval]):")
+            for cond, c in r["conditions"].items():
+                a, m = c["a_void_fov90_minus_all"], c["movement_fov90_minus_all"]
+                typer.echo(
+                    f"  {cond}: a_void {a['mean']:+.3f} [{a['low']:+.3f}, {a['high']:+.3f}], movement {m['mean']:+.2f} m "
+                    f"[{m['low']:+.2f}, {m['high']:+.2f}]; robot in view {c['in_view']['fov90']['mean']:.0%} of ticks"
+                )
+    elif sources:
         r = perception_sources(_seeds(seeds), locomotion=locomotion)
         if not json_out:
             typer.echo(sources_table(r))

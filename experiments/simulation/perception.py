@@ -11,7 +11,8 @@ same ticks, one from the seen poses and one from the true ones:
 
 `visibility_effect` runs the same participants and trials with the 90 deg field of view and
 without it and reports the per-trial measures (a_void, movement) and the share of ticks
-the robot was in view.
+the robot was in view; `visibility_summary` pairs the two views per seed
+(`hai bench perception --visibility`).
 """
 
 from __future__ import annotations
@@ -152,3 +153,31 @@ def _share_in_view(records: list[Any], perception: PerceptionConfig) -> float:
     seen = [abs(math.remainder(math.atan2(r.robot.y - r.participant.y, r.robot.x - r.participant.x) - r.participant.yaw, math.tau))
             <= math.radians(fov) / 2 for r in records if r.robot is not None]  # fmt: skip
     return float(np.mean(seen)) if seen else math.nan
+
+
+def seed_interval(values: Sequence[float]) -> dict[str, float]:
+    """Mean over seeds with a t 95 % interval (seeds are independent; ticks are not)."""
+    import scipy.stats
+
+    v = np.array([x for x in values if not math.isnan(x)])
+    if v.size < 2:
+        return {"mean": float(v.mean()) if v.size else math.nan, "low": math.nan, "high": math.nan, "min": math.nan, "max": math.nan}
+    half = float(scipy.stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1) / math.sqrt(v.size))
+    return {"mean": round(float(v.mean()), 4), "low": round(float(v.mean()) - half, 4), "high": round(float(v.mean()) + half, 4),
+            "min": round(float(v.min()), 4), "max": round(float(v.max()), 4)}  # fmt: skip
+
+
+def visibility_summary(df: pd.DataFrame) -> dict[str, Any]:
+    """Per condition: a_void, movement and the share in view under each view, and the 90 deg
+    view minus the all-seeing one, paired by seed (the same people and trials), each the mean
+    over seeds with its 95 % interval."""
+    out: dict[str, Any] = {"seeds": sorted(int(s) for s in df["seed"].unique()), "conditions": {}}
+    for cond, g in df.groupby("condition", sort=False):
+        wide = g.pivot_table(index="seed", columns="view", values=["a_void", "movement", "in_view"])
+        row: dict[str, Any] = {}
+        for m in ("a_void", "movement", "in_view"):
+            row[m] = {view: seed_interval(wide[(m, view)].tolist()) for view in ("fov90", "all")}
+        for m in ("a_void", "movement"):
+            row[f"{m}_fov90_minus_all"] = seed_interval((wide[(m, "fov90")] - wide[(m, "all")]).tolist())
+        out["conditions"][str(cond)] = row
+    return out

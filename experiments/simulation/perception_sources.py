@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from experiments.simulation.design import PAPER_CONDITIONS
-from experiments.simulation.perception import _people, _trial
+from experiments.simulation.perception import _people, _trial, seed_interval
 from model.estimation import Estimator
 from model.params import DT, ParticipantConfig, PerceptionConfig
 from model.perception import Perception
@@ -137,18 +137,6 @@ def _cat(parts: Sequence[Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
-def _interval(values: Sequence[float]) -> dict[str, float]:
-    """Mean over seeds with a t 95 % interval (seeds are independent; ticks are not)."""
-    import scipy.stats
-
-    v = np.array([x for x in values if not math.isnan(x)])
-    if v.size < 2:
-        return {"mean": float(v.mean()) if v.size else math.nan, "low": math.nan, "high": math.nan, "min": math.nan, "max": math.nan}
-    half = float(scipy.stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1) / math.sqrt(v.size))
-    return {"mean": round(float(v.mean()), 4), "low": round(float(v.mean()) - half, 4), "high": round(float(v.mean()) + half, 4),
-            "min": round(float(v.min()), 4), "max": round(float(v.max()), 4)}  # fmt: skip
-
-
 def perception_sources(seeds: Sequence[int] = (1, 2, 3, 4, 5), conditions: Sequence[str] = PAPER_CONDITIONS, locomotion: str = "keyboard",
                        onset: float = 3.6, variants: Mapping[str, Mapping[str, Any]] = VARIANTS) -> dict[str, Any]:  # fmt: skip
     """Per variant: pooled measures, per seed, per condition, and the mean over seeds with its interval."""
@@ -181,7 +169,7 @@ def perception_sources(seeds: Sequence[int] = (1, 2, 3, 4, 5), conditions: Seque
             "change": {k: v for k, v in variants[name].items()},
             **_measures(_cat(flat), onset),
             "over_seeds": {
-                key: _interval([m[key] for m in per_seed.values()]) for key in ("accept_corr", "accept_corr_smoothed", "state_corr")
+                key: seed_interval([m[key] for m in per_seed.values()]) for key in ("accept_corr", "accept_corr_smoothed", "state_corr")
             },
             "per_seed": per_seed,
             "per_condition": per_condition,
