@@ -51,6 +51,9 @@ OBJECT_Z = HEAD_Z + HEAD_HEIGHT / 2 + 0.15 + OBJECT_SIZE / 2  # centre, clear ab
 MAX_SUBSTEP = 0.025
 #: Mouse-look turns the face this far each side of the body.
 FACE_LIMIT = math.pi / 2
+#: Frames further apart than this (s) are a stall: at a tick inside one the participant saw
+#: the frame before it, frozen, and the page reports that frame (`drawn_age` above it).
+FRAME_STALL = 0.1
 
 
 def object_position(offset: float) -> Vec3:
@@ -108,6 +111,7 @@ class Kinematics(_Out):
     face_limit: float
     eye_height: float
     horizontal_fov_deg: float
+    frame_stall: float
 
 
 class Box(_Out):
@@ -147,7 +151,7 @@ def kinematics(field: FieldConfig) -> Kinematics:
         max_substep=MAX_SUBSTEP, width=field.width, height=field.height, wall_margin=field.wall_margin,
         stop_pole=field.stop_pole, stop_robot=field.stop_robot,
         poles=[field.poles[k] for k in sorted(field.poles)],
-        face_limit=FACE_LIMIT, eye_height=EYE_HEIGHT, horizontal_fov_deg=HORIZONTAL_FOV_DEG,
+        face_limit=FACE_LIMIT, eye_height=EYE_HEIGHT, horizontal_fov_deg=HORIZONTAL_FOV_DEG, frame_stall=FRAME_STALL,
     )  # fmt: skip
 
 

@@ -5,29 +5,39 @@ from __future__ import annotations
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import tiers
 
-SPIN = "import time\nend = time.monotonic() + {s}\nwhile time.monotonic() < end: pass"
+# Burns `cpu` seconds of CPU (not of wall time: on a busy machine that takes longer), then
+# writes `done` if given.
+BURN = """import sys, time
+end = time.process_time() + float(sys.argv[1])
+while time.process_time() < end: pass
+if len(sys.argv) > 2: open(sys.argv[2], "w").close()
+"""
 
 
-def _other_cores(start_other: bool) -> float:
-    other = subprocess.Popen([sys.executable, "-c", SPIN.format(s=3)]) if start_other else None
-    busy0, ours0, t0 = tiers._busy_seconds(), tiers._children_seconds(), time.monotonic()
-    subprocess.call([sys.executable, "-c", SPIN.format(s=1)])  # our own work: a child we wait for
-    busy1, ours1, wall = tiers._busy_seconds(), tiers._children_seconds(), time.monotonic() - t0
-    if other is not None:
-        other.kill()
-        other.wait()
+def test_a_child_we_wait_for_is_counted_as_ours() -> None:
+    ours0 = tiers._children_seconds()
+    subprocess.call([sys.executable, "-c", BURN, "0.5"])
+    assert tiers._children_seconds() - ours0 >= 0.45
+
+
+def test_a_process_that_is_not_ours_counts_as_other_work(tmp_path: Path) -> None:
+    # A process not ours (orphaned: its parent, a shell, exits at once) burns 0.5 s of CPU.
+    # Whatever else the machine does, the busy time beyond ours then holds at least that.
+    done = tmp_path / "done"
+    busy0, ours0 = tiers._busy_seconds(), tiers._children_seconds()
+    subprocess.call(["sh", "-c", f'"{sys.executable}" -c \'{BURN}\' 0.5 "{done}" &'])
+    deadline = time.monotonic() + 120
+    while not done.exists():
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    busy1, ours1 = tiers._busy_seconds(), tiers._children_seconds()
     assert busy0 is not None and busy1 is not None
-    return ((busy1 - busy0) - (ours1 - ours0)) / wall
+    assert (busy1 - busy0) - (ours1 - ours0) >= 0.45
 
 
-def test_our_own_work_is_not_counted_as_other_work() -> None:
-    assert _other_cores(start_other=False) < 0.5
-
-
-def test_a_process_that_is_not_ours_counts_as_other_work_and_takes_a_worker_away() -> None:
-    other = _other_cores(start_other=True)
-    assert other > 0.6
-    assert tiers.rest_workers(0.1) == "3" and tiers.rest_workers(other) in ("2", "1") and tiers.rest_workers(2.5) == "1"
+def test_the_rest_tier_gets_a_worker_fewer_for_each_core_others_use() -> None:
+    assert [tiers.rest_workers(c) for c in (0.0, 0.9, 1.0, 1.9, 2.0, 3.5)] == ["3", "3", "2", "2", "1", "1"]

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from app.scene import FRAME_STALL
 from model.params import DT, FieldConfig
 
 
@@ -23,11 +24,13 @@ def drawn_vs_logged(db: Path, pid: str, one_way_s: float) -> dict[str, Any]:
 
     A row within one one-way delay of a key change (the logged keys change there: the
     server heard it that late) may differ by what the participant walked or turned in that
-    delay; the bound is that plus 1 cm (or 1 degree). Every other row: 1 cm (1 degree)."""
+    delay; the bound is that plus 1 cm (or 1 degree). Every other row: 1 cm (1 degree).
+    Rows at a stalled frame (`drawn_age` over `FRAME_STALL`) show the frozen frame, not the
+    network's difference: they are counted apart (`stalled`)."""
     f = FieldConfig()
     with sqlite3.connect(db) as conn:
         rows = conn.execute(
-            "SELECT tick, keys, px, py, p_yaw, drawn_x, drawn_y, drawn_yaw FROM samples WHERE participant_id = ? "
+            "SELECT tick, keys, px, py, p_yaw, drawn_x, drawn_y, drawn_yaw, drawn_age FROM samples WHERE participant_id = ? "
             "AND phase = 'familiarization' ORDER BY tick",
             (pid,),
         ).fetchall()
@@ -37,8 +40,12 @@ def drawn_vs_logged(db: Path, pid: str, one_way_s: float) -> dict[str, Any]:
     changes = ticks[1:][np.array([a[1] != b[1] for a, b in zip(rows, rows[1:])], dtype=bool)] if len(rows) > 1 else ticks[:0]
     near_ticks = math.ceil(one_way_s / DT) + 1  # the change happened up to one_way before the row that shows it
     near, other, excess = [], [], []
+    stalled = 0
     for r in rows:
         if r[5] is None:
+            continue
+        if r[8] > FRAME_STALL:
+            stalled += 1
             continue
         d = math.hypot(r[5] - r[2], r[6] - r[3])
         dyaw = abs(math.atan2(math.sin(r[7] - r[4]), math.cos(r[7] - r[4])))
@@ -51,7 +58,8 @@ def drawn_vs_logged(db: Path, pid: str, one_way_s: float) -> dict[str, Any]:
     o = np.array(other) if other else np.zeros((0, 2))
     return {
         "rows": len(rows),
-        "reported": len(near) + len(other),
+        "reported": len(near) + len(other) + stalled,
+        "stalled": stalled,
         "near_change": len(near),
         "other_cm_p99": round(float(np.quantile(o[:, 0], 0.99)) * 100, 2) if len(o) else None,
         "other_deg_p99": round(math.degrees(float(np.quantile(o[:, 1], 0.99))), 2) if len(o) else None,

@@ -193,8 +193,7 @@ function sendReports() {
   state.out = [];
 }
 
-// Frames further apart than this are a stall: the participant saw the frame before it, frozen.
-const STALL = 0.1;
+// Frames further apart than KIN.frame_stall are a stall: the participant saw the frame before it, frozen.
 
 function drawnAt(t) {
   const h = state.drawn;
@@ -205,7 +204,7 @@ function drawnAt(t) {
     else { after = e; break; }
   }
   if (!before || !after) return null;
-  if (after.t - before.t > STALL) return { pose: before.pose, robot: before.robot, head: before.head, age: t - before.t };
+  if (after.t - before.t > KIN.frame_stall) return { pose: before.pose, robot: before.robot, head: before.head, age: t - before.t };
   for (let i = h.length - 1; i > 0; i--) {
     const a = h[i - 1], b = h[i];
     if (a.t <= t && t <= b.t) {

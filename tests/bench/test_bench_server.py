@@ -46,8 +46,10 @@ def test_bench_server_rtt_puts_the_delay_between_the_browser_and_the_server_and_
     assert delayed["reported"] > 0 and delayed["near_change"] > 0 and delayed["near_excess_cm_or_deg_max"] is not None, out
     # Away from key changes the delayed page draws what is logged. (When it re-predicted from
     # states that had not heard of a change yet, its view stepped back and forth by up to
-    # 6 cm, and 8 % of these rows were over 1 cm or 1 degree; on a loaded machine a few are.)
-    away = delayed["reported"] - delayed["near_change"]
+    # 6 cm, and 8 % of these rows were over 1 cm or 1 degree.) Rows at a stalled frame show
+    # the frozen frame and are counted apart: two suites side by side starved the page to
+    # 12-19 frames/s, and 3.5 % of its rows were over.
+    away = delayed["reported"] - delayed["near_change"] - delayed["stalled"]
     assert delayed["other_over_1cm_or_1deg"] <= 0.02 * away, out
     assert "camera" not in r.stdout, out  # no server camera any more: none of its figures
     assert "delayed minus direct (paired, interleaved)" in r.stderr

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from app.scene import POLE_HEIGHT, POLE_RADIUS
+from app.scene import FRAME_STALL, POLE_HEIGHT, POLE_RADIUS
 from app.settings import EYE_HEIGHT, HORIZONTAL_FOV_DEG
 from hai_server import Participant, ServerProcess, assert_every_tick_logged
 from model.params import FieldConfig
@@ -262,13 +262,13 @@ def test_a_trial_in_the_browser(start_server, browser: Any, tmp_path: Path) -> N
 
     # What the participant saw is logged: the page drew its own pose from its own keys, and
     # on loopback (no network delay) it is the logged one (docs/DATA.md, drawn_*).
-    # Rows whose frame on screen was older than 0.1 s (the page's frames stalled) show the
+    # Rows whose frame on screen was older than FRAME_STALL (the page's frames stalled) show the
     # frozen frame: they differ by what the stall walked, and are left out of the quantiles.
     # Most rows carry the page's report (a report later than drawn_wait, e.g. from a page drawing
     # a few frames a second in software GL, leaves its row without one).
     drawn = [r for r in rows if r["drawn_x"] is not None]
     assert len(drawn) > 0.6 * len(rows), (len(drawn), len(rows))
-    live_rows = [r for r in drawn if r["drawn_age"] <= 0.1]
+    live_rows = [r for r in drawn if r["drawn_age"] <= FRAME_STALL]
     err = np.array([math.hypot(r["drawn_x"] - r["px"], r["drawn_y"] - r["py"]) for r in live_rows])
     # The frame on screen at the tick's time is `drawn_age` old: the logged pose has walked on
     # since by at most that times the walking speed (a loaded machine draws a few frames a second).
