@@ -138,13 +138,15 @@ def _key_socket(proxy: Proxy, servers: list[ServerProcess], p: Participant, tls:
     In full runs of the suite, after `hai bench load`'s test (never alone), one handshake of
     the 36 here through nginx to the two servers has hung unanswered for 30 s; the cause is
     not found. The page reconnects after a timeout, and so does this; a second hang in one
-    test fails it, with the proxy's and both servers' logs."""
+    test fails it, with the proxy's and both servers' logs. With two suites side by side
+    (load 12 on two cores), four handshakes in one test took over 15 s with no error in
+    either server's log: a starved machine is slow, so the first attempt waits 30 s."""
     url = proxy.url.replace("https://", "wss://")
     try:
-        return KeyClient(url, p.path, ssl=tls, open_timeout=15)
+        return KeyClient(url, p.path, ssl=tls, open_timeout=30)
     except TimeoutError:
         hung.append(f"{p.id}: nginx {proxy.log.read_text()[-1500:]!r}; servers " + " | ".join(s.log()[-1500:] for s in servers))
-        return KeyClient(url, p.path, ssl=tls, open_timeout=30)
+        return KeyClient(url, p.path, ssl=tls, open_timeout=60)
 
 
 @pytest.mark.postgres

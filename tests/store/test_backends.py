@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 import pytest
@@ -14,6 +15,7 @@ from app.schemas import ParticipantCreate
 from app.settings import Settings
 from app.store import Store
 from app.store.leases import process_owner
+from experiments.data.records import Sample, StoredRow
 from experiments.data.schema import SERVER_SAMPLE_COLUMNS
 
 TRIAL_1, Q_1, TRIAL_2 = Step(StepKind.TRIAL, 1), Step(StepKind.QUESTIONNAIRE, 1), Step(StepKind.TRIAL, 2)
@@ -40,14 +42,20 @@ def _row(pid: str, tick: int, trial: int) -> tuple:
         rx=1.0,
         ry=2.0,
         r_yaw=0.1,
-        c=0.25,
-        a=-0.125,
+        r_c=0.25,
+        r_a=-0.125,
         est_c=0.2,
         est_a=0.1,
         keys="W" if tick % 3 else "",
         event="task_start" if tick % 30 == 0 else "",
     )
     return tuple(values[c] for c in SERVER_SAMPLE_COLUMNS)
+
+
+def _stored(*args: Any, **kw: Any) -> StoredRow:
+    """`_row`'s cells as the row the tick loop gives `Store.append` (the writer takes the cells)."""
+    cells, n = _row(*args, **kw), len(Sample._fields)
+    return StoredRow(Sample(*cells[:n]), cells[n], cells[n + 1])
 
 
 def _script(settings: Settings, out: Path) -> dict[str, pd.DataFrame]:
@@ -60,7 +68,7 @@ def _script(settings: Settings, out: Path) -> dict[str, pd.DataFrame]:
             )
             st.submit(StartPhase(pid, TRIAL_1, 1.8e9))
             for k in range(95):
-                st.append(_row(pid, k, 1))
+                st.append(_stored(pid, k, 1))
         st.submit(EndPhase("X1", TRIAL_1, PhaseStatus.DONE, 1.8e9 + 5.0, Q_1))
         answers = (("q1", "5"), ("q2", 'a text, with "quotes"'))
         assert st.submit(SubmitQuestionnaire("X1", Q_1, "psi=0.01", answers, 1.8e9 + 9.0, TRIAL_2), urgent=True).result(10)
@@ -158,8 +166,8 @@ def test_the_writer_writes_only_for_participants_whose_lease_this_server_holds(p
         assert st.submit(StartPhase("F1", TRIAL_1, 1.8e9), urgent=True).result(10)
         assert not st.submit(StartPhase("F2", TRIAL_1, 1.8e9), urgent=True).result(10)  # the other server's participant
         for k in range(12):
-            st.append(_row("F1", k, 1))
-            st.append(_row("F2", k, 1))
+            st.append(_stored("F1", k, 1))
+            st.append(_stored("F2", k, 1))
         assert st.writer.flush()
         count = dict(query(tmp_path / "d", pg_url, "SELECT participant_id, count(*) FROM samples GROUP BY participant_id"))
         assert count == {"F1": 12}
@@ -168,7 +176,7 @@ def test_the_writer_writes_only_for_participants_whose_lease_this_server_holds(p
         assert started["F1"] == "running" and started["F2"] == "pending"
         # Taken back (the other server gave it up): written again.
         assert st.lease_release(other, "F2") == 1 and st.lease_take("F2", me, 30, "takeover").taken
-        st.append(_row("F2", 12, 1))
+        st.append(_stored("F2", 12, 1))
         assert st.writer.flush()
         assert dict(query(tmp_path / "d", pg_url, "SELECT participant_id, count(*) FROM samples GROUP BY participant_id")) == {
             "F1": 12,
