@@ -6,9 +6,10 @@
 
 The fast tier (tests marked ``fast`` by tests/conftest.py) is pure CPU: it runs on every
 core (pytest-xdist; `FAST_WORKERS`, default auto). The rest waits on servers, browsers and
-PostgreSQL in real time, so more workers than cores help: `REST_WORKERS`, default 3 on an idle machine and fewer
-on a busy one (below; 1 runs it serially). tests/conftest.py keeps a file's tests on one worker and the browser tests in
-two lanes, and starts the longest groups first. The last line is the whole suite's count,
+PostgreSQL in real time, so more workers than cores help: `REST_WORKERS`, default 3 on an
+idle machine and fewer on a busy one (`rest_workers`; 1 runs it serially). tests/conftest.py
+keeps a file's tests on one worker and the browser tests in two lanes, and starts the longest
+groups first. The last line is the whole suite's count,
 "suite: N passed, N failed", which CI reads.
 """
 
