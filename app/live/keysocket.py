@@ -8,9 +8,9 @@ reports of what it drew the kinematics cannot explain is closed (`CloseCode.BAD_
 
 The page's clock against the server's (`ClockSync`, one per connection): the server
 probes `{"type": "clock", "server": ms}` now and then; the page answers at once with its
-own clock. Of the recent probes, the one with the smallest round trip bounds the offset
-most tightly (as NTP does): its page time lies between the probe's sending and its
-answer's arrival, so the offset's error is at most half that round trip. Every time the
+own clock. The answer with the tightest bound gives the offset (as NTP does): its page
+time lies between the probe's sending and its answer's arrival, so the offset's error is at
+most half that round trip, plus the clocks' drift since. Every time the
 page stamps (key and stick events) goes on the server's clock with it. The page is
 untrusted: an answer to no probe, a page time that runs backwards or a round trip outside
 (0, MAX_RTT) is refused and counted, and never moves the estimate.
@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import time
-from collections import deque
 from dataclasses import dataclass, field as dc_field
 from typing import TYPE_CHECKING, Any
 
@@ -65,21 +65,30 @@ MAX_CLIENT_DELAY = 0.2
 ERROR_REPLY_INTERVAL = 0.2
 YIELD_EVERY = 16
 # Clock probes: a few at once when the page connects (the best of them bounds the offset),
-# then one every PROBE_EVERY s to follow drift and a changing network.
+# then one every PROBE_EVERY s to follow a changing network.
 FIRST_PROBES, PROBE_GAP, PROBE_EVERY = 5, 0.1, 2.0
 # Reports of drawn poses the kinematics cannot explain before the page is closed.
 BAD_REPORTS_CLOSE = 5
 MAX_RTT = 5.0  # s; an answer later than this is a stalled page, not a sample
-KEEP = 8  # recent samples the best is chosen from (a minute at the probe interval)
 MAX_OUTSTANDING = 4
-SLACK = 0.05  # s: what a message may lag beyond half the best round trip (the network's jitter, the loop reading it late)
+# How fast a sample's bound on the offset loosens as it ages: NTP's frequency tolerance,
+# 15 ppm for each of the two clocks (RFC 5905, sec. 7.3: PHI).
+DRIFT = 2 * 15e-6  # s/s
 
 
 @dataclass
 class ClockSync:
-    samples: deque[tuple[float, float]] = dc_field(default_factory=lambda: deque(maxlen=KEEP))  # (rtt, offset) s
+    """server clock - page clock, as in NTP: an answer that came back `rtt` after its probe
+    puts the offset within rtt/2 of its midpoint, a bound that loosens by DRIFT as it ages.
+    The tightest bound is kept, however old: a busy page answers late for minutes (a
+    software-rendered page, 1-3 s), and a newer but looser sample would move the offset by
+    up to half its round trip. An answer whose bounds exclude the estimate means the page's
+    clock stepped (a suspended computer): the estimate starts again from it."""
+
+    best: tuple[float, float, float] | None = None  # (rtt, offset, recv) s
     outstanding: dict[int, float] = dc_field(default_factory=dict)  # probe's server ms -> monotonic s
     refused: int = 0
+    steps: int = 0
     _last_page: float = -1.0
 
     def probe(self, now: float) -> dict[str, object]:
@@ -99,32 +108,40 @@ class ClockSync:
             self.refused += 1
             return False
         self._last_page = page
-        self.samples.append((rtt, sent + rtt / 2.0 - page))
+        offset = sent + rtt / 2.0 - page
+        if self.best is not None and abs(offset - self.best[1]) > rtt / 2.0 + self.bound(recv):
+            self.steps += 1
+            self.best = None
+        if self.best is None or rtt / 2.0 < self.bound(recv):
+            self.best = (rtt, offset, recv)
         return True
+
+    def bound(self, now: float) -> float:
+        """How far the offset may be from the true one at `now`, s (inf before an answer)."""
+        if self.best is None:
+            return math.inf
+        rtt, _, at = self.best
+        return rtt / 2.0 + DRIFT * max(0.0, now - at)
 
     @property
     def rtt(self) -> float:
-        """The smallest recent round trip, s (0 before the first sample)."""
-        return min(self.samples)[0] if self.samples else 0.0
+        """The round trip of the sample the offset comes from, s (0 before the first)."""
+        return self.best[0] if self.best is not None else 0.0
 
     @property
     def offset(self) -> float:
-        """server clock - page clock, s, from the tightest recent sample."""
-        return min(self.samples)[1] if self.samples else 0.0
+        """server clock - page clock, s."""
+        return self.best[1] if self.best is not None else 0.0
 
     def event_time(self, page_ms: float, send_ms: float, recv: float, max_back: float) -> float:
         """When an event at page time `page_ms`, sent at `send_ms`, happened on the server's
-        clock: never after it arrived, and never earlier than the page's own delay (sending
-        minus event) plus half the best round trip (the network's one way, when the delays are
-        symmetric; a busy page's late answers only make it larger) and SLACK before, nor more
-        than `max_back`. An offset misjudged by a busy page moves an event by no more. Before
+        clock: never after it arrived, nor more than `max_back` before (what a page that lies
+        about its times can gain). Between, the page's time: a loaded machine delays a
+        message well beyond half a round trip, in the page, the network and this loop. Before
         the first answer: only the page's own delay between the event and its sending."""
-        if not self.samples:
+        if self.best is None:
             return recv - min(max((send_ms - page_ms) / 1000.0, 0.0), MAX_CLIENT_DELAY)
-        t = page_ms / 1000.0 + self.offset
-        own = min(max((send_ms - page_ms) / 1000.0, 0.0), max_back)
-        back = min(max_back, own + self.rtt / 2.0 + SLACK)
-        return min(max(t, recv - back), recv)
+        return min(max(page_ms / 1000.0 + self.offset, recv - max_back), recv)
 
     def message(self) -> dict[str, object]:
         """What the page needs to map the server's times: the offset and the round trip, ms."""
