@@ -156,7 +156,7 @@ function onState(m) {
   }
   state.robots.push([m.t !== null ? tPage : arrived, m.robot]);
   while (state.robots.length > 40) state.robots.shift();
-  if (m.tick !== null && m.running) report(m, tPage);
+  if (m.tick !== null && m.running) report(m, m.t !== null ? m.t / 1000 : arrived + state.offset);
 }
 
 // What was drawn at the tick's time (between the two frames around it), for the tick's row.
@@ -165,16 +165,16 @@ function onState(m) {
 // must show the same pose: a difference is the prediction's (the page blocked the avatar
 // against a robot drawn a little behind the server's), and the logged pose wins. (Never
 // while moving: there the difference depends on the clocks' alignment, not on the poses.)
-function report(m, tPage) {
-  state.reports.push([m, tPage]);
+function report(m, tServer) {
+  state.reports.push([m, tServer]);
   while (state.reports.length > 40) state.reports.shift(); // no frame for 2 s (the longest a row waits): the rows go without
   flushReports();
 }
 
 function flushReports() {
-  while (state.reports.length && state.lastFrame >= state.reports[0][1]) {
-    const [m, tPage] = state.reports.shift();
-    const d = drawnAt(tPage);
+  while (state.reports.length && serverTime(state.lastFrame) >= state.reports[0][1]) {
+    const [m, tServer] = state.reports.shift();
+    const d = drawnAt(tServer);
     if (d) queueReport(m, d);
   }
   if (state.out.length && nowS() - state.outSince >= BATCH.s) sendReports();
@@ -194,28 +194,31 @@ function sendReports() {
 }
 
 // Frames further apart than KIN.frame_stall are a stall: the participant saw the frame before it, frozen.
+// A frame's time on the server's clock is fixed when it is drawn (`s`, with the offset then in
+// force): a later, better offset must not move a tick onto frames drawn on the old timeline.
+const serverTime = (t) => t + (state.offset ?? 0);
 
 function drawnAt(t) {
   const h = state.drawn;
   let before = null, after = null; // the real frames (not the input's bends) around t
   for (const e of h) {
     if (e.bend) continue;
-    if (e.t <= t) before = e;
+    if (e.s <= t) before = e;
     else { after = e; break; }
   }
   if (!before || !after) return null;
-  if (after.t - before.t > KIN.frame_stall) return { pose: before.pose, robot: before.robot, head: before.head, age: t - before.t };
+  if (after.t - before.t > KIN.frame_stall) return { pose: before.pose, robot: before.robot, head: before.head, age: t - before.s };
   for (let i = h.length - 1; i > 0; i--) {
     const a = h[i - 1], b = h[i];
-    if (a.t <= t && t <= b.t) {
-      const w = b.t > a.t ? (t - a.t) / (b.t - a.t) : 0;
+    if (a.s <= t && t <= b.s) {
+      const w = b.s > a.s ? (t - a.s) / (b.s - a.s) : 0;
       const lerp = (u, v) => u + (v - u) * w;
       const lerpAngle = (u, v) => u + Math.atan2(Math.sin(v - u), Math.cos(v - u)) * w;
       return {
         pose: [lerp(a.pose[0], b.pose[0]), lerp(a.pose[1], b.pose[1]), lerpAngle(a.pose[2], b.pose[2]), lerpAngle(a.pose[3], b.pose[3])],
         robot: a.robot && b.robot ? [lerp(a.robot[0], b.robot[0]), lerp(a.robot[1], b.robot[1]), lerpAngle(a.robot[2], b.robot[2])] : null,
         head: lerpHead(a.head, b.head, w),
-        age: t - before.t,
+        age: t - before.s,
       };
     }
   }
@@ -252,7 +255,7 @@ function inputChanged(t) {
     const last = state.drawn[state.drawn.length - 1];
     if (t > last.t) {
       const pose = poseAt(t, last.robot);
-      state.drawn.push({ t, pose: [pose[0], pose[1], pose[2], last.pose[3] + (pose[2] - last.pose[2])], robot: last.robot, head: carryHead(last.head, last.pose, pose), bend: true });
+      state.drawn.push({ t, s: serverTime(t), pose: [pose[0], pose[1], pose[2], last.pose[3] + (pose[2] - last.pose[2])], robot: last.robot, head: carryHead(last.head, last.pose, pose), bend: true });
     }
   }
   state.lastInput = t;
@@ -311,7 +314,7 @@ function frame() {
   const head = viewer ? headPose(view.body, viewer) : null;
   const faceWorld = head ? headYaw(head) : pose[2] + state.face;
   if (head) sendFace(Math.atan2(Math.sin(faceWorld - pose[2]), Math.cos(faceWorld - pose[2])));
-  state.drawn.push({ t: now, pose: [pose[0], pose[1], pose[2], Math.atan2(Math.sin(faceWorld), Math.cos(faceWorld))], robot, head });
+  state.drawn.push({ t: now, s: serverTime(now), pose: [pose[0], pose[1], pose[2], Math.atan2(Math.sin(faceWorld), Math.cos(faceWorld))], robot, head });
   state.lastFrame = now;
   while (state.drawn.length > 240) state.drawn.shift();
   flushReports();
