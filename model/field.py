@@ -39,10 +39,6 @@ def move_avatar(pose: Pose, forward: float, turn: float, field: FieldConfig, rob
     return Pose(x, y, yaw)
 
 
-def in_field(p: XY, field: FieldConfig) -> bool:
-    return abs(p[0]) <= field.width / 2 and abs(p[1]) <= field.height / 2
-
-
 def confine(before: Pose, after: Pose, other: Pose, field: FieldConfig | None, d_min: float) -> Pose:
     """A robot's step `before -> after`, kept off the walls and poles and `d_min` from `other`."""
     x, y = after.x, after.y

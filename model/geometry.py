@@ -5,8 +5,6 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-import numpy as np
-
 
 class Pose(NamedTuple):
     """Position (m) and body yaw (rad, counter-clockwise from +x)."""
@@ -19,10 +17,6 @@ class Pose(NamedTuple):
 def wrap(angle: float) -> float:
     """Angle wrapped to [-pi, pi)."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def wrap_array(angle: np.ndarray) -> np.ndarray:
-    return np.mod(angle + np.pi, 2.0 * np.pi) - np.pi
 
 
 class Relative(NamedTuple):

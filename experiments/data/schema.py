@@ -318,13 +318,6 @@ def event_pattern(*names: str) -> str:
     return rf"(?:^|;)(?:{alternatives})(?:;|$)"
 
 
-def format_keys(held: Iterable[str]) -> str:
-    """Held movement keys as letters from WASD in that order; arrows map to their letter."""
-    arrows = {"ArrowUp": "W", "ArrowLeft": "A", "ArrowDown": "S", "ArrowRight": "D"}
-    letters = {arrows.get(k, k.upper()) for k in held}
-    return "".join(k for k in KEY_ORDER if k in letters)
-
-
 # --- meta.json ----------------------------------------------------------------------------
 
 

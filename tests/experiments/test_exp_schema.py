@@ -15,7 +15,6 @@ from experiments.data.schema import (
     TASK_COLUMNS,
     TRIAL_COLUMNS,
     config_hash,
-    format_keys,
     sort_conditions,
     split_events,
 )
@@ -82,11 +81,9 @@ def test_a_rows_events_are_each_once_in_the_order_of_a_tick_and_of_the_vocabular
         event("jumped")
 
 
-def test_events_and_keys() -> None:
+def test_events_split_into_their_names() -> None:
     assert split_events("paused;focus_lost") == ("paused", "focus_lost")
     assert split_events("") == ()
-    assert format_keys({"D", "ArrowUp"}) == "WD"
-    assert format_keys([]) == ""
 
 
 def test_config_hash_is_canonical() -> None:

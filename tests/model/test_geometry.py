@@ -4,30 +4,12 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from model.field import block, clamp_to_walls, in_field
-from model.geometry import facing, keep_distance, wrap, wrap_array
+from model.field import block, clamp_to_walls
+from model.geometry import facing, keep_distance
 from model.params import FieldConfig
-
-
-def test_wrap_array_is_wrap_elementwise_into_minus_pi_pi() -> None:
-    a = np.array([-7.0, -math.pi - 1e-9, -math.pi, -1.0, 0.0, 1.0, math.pi - 1e-9, 4.0, 10.0, 100.0])
-    w = wrap_array(a)
-    assert w == pytest.approx([wrap(float(x)) for x in a], abs=1e-12)
-    assert np.all((w >= -math.pi) & (w < math.pi))
-    assert np.allclose(np.cos(w), np.cos(a)) and np.allclose(np.sin(w), np.sin(a))  # the same direction
-
-
-def test_in_field_includes_the_walls_and_nothing_beyond() -> None:
-    f = FieldConfig()  # 16 m x 12 m around the origin
-    hx, hy = f.width / 2, f.height / 2
-    for p in [(0.0, 0.0), (hx, hy), (-hx, -hy), (hx, 0.0), (0.0, -hy)]:
-        assert in_field(p, f), p
-    for p in [(hx + 1e-9, 0.0), (-hx - 1e-9, 0.0), (0.0, hy + 1e-9), (0.0, -hy - 1e-9), (hy + 0.5, hy + 0.5)]:
-        assert not in_field(p, f), p
 
 
 def test_facing_points_from_one_point_to_the_other_and_is_zero_for_one_point() -> None:
