@@ -278,7 +278,10 @@ def _handle(runtime: Runtime, s: LiveSession, sync: ClockSync, m: Any, recv: flo
     elif isinstance(m, StickMessage):
         flow.stick_change(m.fwd, m.turn, sync.event_time(m.t, m.now, recv, back), m.seq)
     elif isinstance(m, ClockMessage):
+        steps = sync.steps
         if sync.answer(m.server, m.now, recv):
+            if sync.steps > steps:
+                log.warning("participant %s: the page's clock stepped (no answer fits the offset any more): aligned again", s.pid)
             s.post(sync.message())
     elif isinstance(m, DrawnMessage):
         for report in m.reports:
