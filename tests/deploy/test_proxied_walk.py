@@ -145,7 +145,7 @@ def _key_socket(proxy: Proxy, servers: list[ServerProcess], p: Participant, tls:
     try:
         return KeyClient(url, p.path, ssl=tls, open_timeout=30)
     except TimeoutError:
-        hung.append(f"{p.id}: nginx {proxy.log.read_text()[-1500:]!r}; servers " + " | ".join(s.log()[-1500:] for s in servers))
+        hung.append(f"{p.id}: the proxy's log {proxy.log.read_text()[-1500:]!r}; servers " + " | ".join(s.log()[-1500:] for s in servers))
         return KeyClient(url, p.path, ssl=tls, open_timeout=60)
 
 
