@@ -112,7 +112,7 @@ class ClockSync:
         if self.best is not None and abs(offset - self.best[1]) > rtt / 2.0 + self.bound(recv):
             self.steps += 1
             self.best = None
-        if self.best is None or rtt / 2.0 < self.bound(recv):
+        if rtt / 2.0 < self.bound(recv):  # inf before any answer, or after a step
             self.best = (rtt, offset, recv)
         return True
 

@@ -156,7 +156,7 @@ function onState(m) {
   }
   state.robots.push([m.t !== null ? tPage : arrived, m.robot]);
   while (state.robots.length > 40) state.robots.shift();
-  if (m.tick !== null && m.running) report(m, m.t !== null ? m.t / 1000 : arrived + state.offset);
+  if (m.tick !== null && m.running) report(m, m.t !== null ? m.t / 1000 : serverTime(arrived));
 }
 
 // What was drawn at the tick's time (between the two frames around it), for the tick's row.
@@ -172,7 +172,7 @@ function report(m, tServer) {
 }
 
 function flushReports() {
-  while (state.reports.length && serverTime(state.lastFrame) >= state.reports[0][1]) {
+  while (state.reports.length && state.lastFrame >= state.reports[0][1]) {
     const [m, tServer] = state.reports.shift();
     const d = drawnAt(tServer);
     if (d) queueReport(m, d);
@@ -314,8 +314,9 @@ function frame() {
   const head = viewer ? headPose(view.body, viewer) : null;
   const faceWorld = head ? headYaw(head) : pose[2] + state.face;
   if (head) sendFace(Math.atan2(Math.sin(faceWorld - pose[2]), Math.cos(faceWorld - pose[2])));
-  state.drawn.push({ t: now, s: serverTime(now), pose: [pose[0], pose[1], pose[2], Math.atan2(Math.sin(faceWorld), Math.cos(faceWorld))], robot, head });
-  state.lastFrame = now;
+  const s = serverTime(now);
+  state.drawn.push({ t: now, s, pose: [pose[0], pose[1], pose[2], Math.atan2(Math.sin(faceWorld), Math.cos(faceWorld))], robot, head });
+  state.lastFrame = s; // on the server's clock, as the frame was placed: the reports wait for it
   while (state.drawn.length > 240) state.drawn.shift();
   flushReports();
   if (!state.viewReady) { state.viewReady = true; state.drawnSince = now; show(state, ui, tx, {}); }
