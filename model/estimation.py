@@ -53,30 +53,89 @@ class Grid:
         self.resolution = cfg.resolution
         # Work array of the search, reused every tick (one Grid per agent: not shared).
         self.scratch = np.empty((n, n))
+        self.sat = np.empty((3, n))
+        self.scratch_ties = np.empty((n, n))
 
     def nearest_tie(self, mask: np.ndarray, previous: tuple[float, float]) -> tuple[float, float]:
-        ci, ai = np.nonzero(mask)
-        d2 = (self.values[ci] - previous[0]) ** 2 + (self.values[ai] - previous[1]) ** 2
-        k = int(np.argmin(d2))
-        return float(self.values[ci[k]]), float(self.values[ai[k]])
+        # Squared distances to `previous` along each axis; the grid's is their outer sum.
+        dc = self.values - previous[0]
+        da = self.values - previous[1]
+        d2 = self.scratch_ties
+        np.add((dc * dc)[:, None], (da * da)[None, :], out=d2)
+        d2[~mask] = np.inf
+        i, j = divmod(int(d2.argmin()), self.values.size)
+        return float(self.values[i]), float(self.values[j])
 
     def best(self, loss: np.ndarray, previous: tuple[float, float], saturated: float | None = None) -> tuple[float, float]:
         """The candidate of least loss; ties to the one nearest `previous`."""
-        lo = float(loss.min())
+        k = int(loss.argmin())
+        lo = float(loss.flat[k])
         if saturated is not None and lo + _TIE >= saturated:
             # Nothing explains the move (every L = 0): all saturated candidates tie.
             return self.nearest_tie(loss >= saturated - _TIE, previous)
-        hits = np.flatnonzero(loss <= lo + _TIE)
-        if hits.size == 1:
-            i, j = divmod(int(hits[0]), self.values.size)
+        mask = loss <= lo + _TIE
+        if np.count_nonzero(mask) == 1:
+            i, j = divmod(k, self.values.size)
             return float(self.values[i]), float(self.values[j])
-        return self.nearest_tie(loss <= lo + _TIE, previous)
+        return self.nearest_tie(mask, previous)
 
 
 def likelihood(grid: Grid, observer: Pose, other_before: Pose, other_after: Pose, b: Behaviour) -> np.ndarray:
     """L for every candidate (shape of the grid): how well f(x, s) reproduces the move."""
     err = _squared_error(grid, observer, other_before, other_after, b)
     out: np.ndarray = 1.0 - np.sqrt(np.minimum(err, _L_SATURATION_SQ)) * _L_SCALE
+    return out
+
+
+def _squared_error(grid: Grid, observer: Pose, before: Pose, after: Pose, b: Behaviour) -> np.ndarray:
+    """|e|^2 for every candidate, written into the grid's scratch array (the hot path).
+
+    The robot runs this every tick, so it is written for few array operations (each costs
+    about a microsecond on 41 values, as much as the arithmetic): the candidate's step is
+    taken in the frame (u, n) of `social_gradient`, where the position before is (-r, 0),
+    and angles are measured from u, so one wrapped scalar stands for each world yaw.
+    """
+    # The other is the acting agent: its gradient is taken toward the observer.
+    gr = social_gradient(before, observer, b)
+    c = grid.values
+    step = b.max_speed * DT
+    # The three saturations at once: along u and n (a function of c), the turn (of a).
+    sat = grid.sat
+    np.multiply(np.array((b.speed_gain * gr.g1r, b.speed_gain * gr.g1t, b.turn_gain * gr.y2))[:, None], c, out=sat)
+    np.tanh(sat, out=sat)
+    f_r, f_t, turn = sat
+    f_t *= np.sqrt(1.0 - f_r * f_r)  # sideways gets what speed is left (behaviour.saturate)
+    r = math.hypot(before.x - observer.x, before.y - observer.y)
+    q_u = step * f_r - r  # the candidate's place after its step, seen from the observer, in (u, n)
+    q_n = step * f_t
+    seen = relative(observer, after)
+    r0 = max(r, 1e-6)
+    phi_u = math.atan2(gr.uy, gr.ux)
+    along = np.arctan2(q_n, q_u)  # the bearing observer -> candidate, from u
+    e_pos = np.hypot(q_u, q_n)
+    e_pos -= seen.r
+    e_pos *= 1.0 / step
+    np.square(e_pos, out=e_pos)
+    # theta_ij: |wrap(bearing - yaw_observer)|, the bearing being along + phi_u.
+    e_pos += np.square((_abs_wrap(along + wrap(phi_u - observer.yaw)) - seen.theta_ij) * (r0 / step))
+    # theta_ji: |wrap(bearing + pi - yaw')| = |wrap(along - beta)| with the candidate's
+    # yaw' turned by a, beta = wrap(yaw' - pi - phi_u); both in [-pi, pi], in range for _abs_wrap.
+    # The turn's scale k is folded in first: k |wrap(x)| = k pi - ||k x| - k pi| for k > 0.
+    k = 1.0 / (b.turn_rate * DT + step / r0)
+    beta = turn * (b.turn_rate * DT)
+    beta += before.yaw - phi_u
+    np.mod(beta, 2.0 * np.pi, out=beta)  # wrap(x - pi) = (x mod 2 pi) - pi
+    beta -= np.pi
+    beta *= k
+    along *= k
+    out = grid.scratch
+    np.subtract(along[:, None], beta[None, :], out=out)
+    np.abs(out, out=out)
+    out -= k * np.pi
+    np.abs(out, out=out)
+    np.subtract(k * (np.pi - seen.theta_ji), out, out=out)
+    np.square(out, out=out)
+    out += e_pos[:, None]
     return out
 
 
@@ -87,37 +146,6 @@ def _abs_wrap(d: np.ndarray) -> np.ndarray:
     np.abs(d, out=d)
     np.subtract(np.pi, d, out=d)
     return d
-
-
-def _squared_error(grid: Grid, observer: Pose, before: Pose, after: Pose, b: Behaviour) -> np.ndarray:
-    """|e|^2 for every candidate, written into the grid's scratch array (the hot path)."""
-    # The other is the acting agent: its gradient is taken toward the observer.
-    gr = social_gradient(before, observer, b)
-    c = grid.values
-    step = b.max_speed * DT
-    # Position part: a function of c alone (41 values), the same saturation as behaviour.saturate.
-    f_r = np.tanh(b.speed_gain * gr.g1r * c)
-    f_t = np.sqrt(1.0 - f_r * f_r) * np.tanh(b.speed_gain * gr.g1t * c)
-    qx = (before.x - observer.x) + step * (f_r * gr.ux - f_t * gr.uy)
-    qy = (before.y - observer.y) + step * (f_r * gr.uy + f_t * gr.ux)
-    seen = relative(observer, after)
-    r0 = max(math.hypot(before.x - observer.x, before.y - observer.y), 1e-6)
-    bearing = np.arctan2(qy, qx)
-    e_pos = ((np.sqrt(qx * qx + qy * qy) - seen.r) / step) ** 2
-    th_obs = _abs_wrap(bearing - wrap(observer.yaw))
-    e_pos += ((th_obs - seen.theta_ij) * (r0 / step)) ** 2
-    out = grid.scratch
-    # The turn: a function of a alone (41 values); theta_other needs both, hence the grid.
-    # |wrap(bearing + pi - yaw')| = |wrap(bearing - wrap(yaw' - pi))|, in range for _abs_wrap.
-    yaw_back = before.yaw + b.turn_rate * DT * np.tanh(b.turn_gain * gr.y2 * c) - np.pi
-    yaw_back = (yaw_back + np.pi) % (2.0 * np.pi) - np.pi
-    np.subtract(bearing[:, None], yaw_back[None, :], out=out)
-    th = _abs_wrap(out)
-    th -= seen.theta_ji
-    th *= 1.0 / (b.turn_rate * DT + step / r0)
-    np.square(th, out=th)
-    th += e_pos[:, None]
-    return th
 
 
 def estimate(
