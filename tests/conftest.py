@@ -150,12 +150,18 @@ def _xdist_group(item: pytest.Item, file: str) -> str:
     software-rendered Chromiums at once would take both cores from the servers whose ticks
     the tests count. The rest of the real-time tier goes by file (its tests share servers
     and module fixtures). A fast test goes wherever a worker is free, except that the tests sharing a
-    module fixture (one `hai analyze` run) stay together, so it is made once.
+    module fixture (one `hai analyze` run) stay together, so it is made once, and the tests that
+    read the small export share one worker, which keeps its analyses' compiled models.
     """
     if item.get_closest_marker("browser") or "browser" in getattr(item, "fixturenames", ()):
         return "browser-web" if file.startswith("web/") else "browser-other"
     if not item.get_closest_marker("fast"):
         return file
+    if "small_export" in getattr(item, "fixturenames", ()):
+        # `hai analyze` on the small export compiles its two Bayesian models (numba: ~12 s
+        # each, not cached on disk); a worker keeps them for every later analysis of that
+        # design (experiments/analysis/bayes.py, `_COMPILED`), so these tests share one worker.
+        return "small_export"
     info = getattr(item, "_fixtureinfo", None)
     defs = info.name2fixturedefs.items() if info is not None else ()
     shared = sorted(name for name, d in defs if d and d[-1].scope in ("module", "class", "package"))
