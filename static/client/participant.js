@@ -193,11 +193,12 @@ function sendReports() {
   state.out = [];
 }
 
-// Frames further apart than KIN.frame_stall are a stall: the participant saw the frame before it, frozen.
 // A frame's time on the server's clock is fixed when it is drawn (`s`, with the offset then in
 // force): a later, better offset must not move a tick onto frames drawn on the old timeline.
 const serverTime = (t) => t + (state.offset ?? 0);
 
+// What was drawn at server time t. Frames further apart than KIN.frame_stall are a stall: the
+// participant saw the frame before it, frozen.
 function drawnAt(t) {
   const h = state.drawn;
   let before = null, after = null; // the real frames (not the input's bends) around t
