@@ -181,7 +181,6 @@ def _model(d: Design):
     with pm.Model(coords={"condition": list(d.conditions), "trial": list(d.trials)}) as model:
         a = {name: pm.Data(name, value) for name, value in d.arrays.items()}
         ci, trial_idx = a["cond_of_trial"], a["trial_of_obs"]
-        mu0 = pm.Normal("mu0", PRIORS["mu0"][1], PRIORS["mu0"][2], dims="condition")
         mu1 = pm.Normal("mu1", PRIORS["mu1"][1], PRIORS["mu1"][2], dims="condition")
         dims = {"dims": "condition"} if d.spreads_by_condition else {}
         sigma0 = pm.HalfNormal("sigma0", PRIORS["sigma0"][1], **dims)
@@ -191,12 +190,27 @@ def _model(d: Design):
             sigma0, sigma1, sigma2 = sigma0[ci], sigma1[ci], sigma2[ci][trial_idx]
         z0 = pm.Normal("z0", 0.0, 1.0, dims="trial")
         z1 = pm.Normal("z1", 0.0, 1.0, dims="trial")
-        beta0 = mu0[ci] + sigma0 * z0
-        if d.people is not None:
+        if d.people is None:
+            mu0 = pm.Normal("mu0", PRIORS["mu0"][1], PRIORS["mu0"][2], dims="condition")
+            beta0 = mu0[ci] + sigma0 * z0
+        else:
+            # The model: mu0 ~ prior, zp ~ N(0, 1) per participant, intercept mu0 + sigma_p zp.
+            # The data fix each condition's intercept at the mean of *these* participants,
+            # mu0 + sigma_p mean(zp), and leave the two parts free to trade: a ridge that the
+            # sampler crawls along (2 chains x 350 draws: R-hat up to 1.12). The same model in
+            # other coordinates: that sample intercept (free), the participants' deviations
+            # from their own mean (zero-sum, as iid N(0, 1) less their mean) and that mean (the
+            # mean of n standard normals: N(0, 1/sqrt(n))); mu0 is the sample intercept less
+            # sigma_p times that mean, with its prior as a potential (a shift: unit Jacobian).
             model.add_coord("participant", list(d.people))
             sigma_p = pm.HalfNormal("sigma_p", PRIORS["sigma_p"][1])
-            zp = pm.Normal("zp", 0.0, 1.0, dims="participant")
-            beta0 = beta0 + sigma_p * zp[a["participant_of_trial"]]
+            zp_dev = pm.ZeroSumNormal("zp_dev", sigma=1.0, dims="participant")
+            zp_mean = pm.Normal("zp_mean", 0.0, 1.0 / np.sqrt(len(d.people)))
+            sample_mu0 = pm.Flat("sample_mu0", dims="condition")
+            mu0 = pm.Deterministic("mu0", sample_mu0 - sigma_p * zp_mean, dims="condition")
+            pm.Potential("mu0_prior", pm.logp(pm.Normal.dist(PRIORS["mu0"][1], PRIORS["mu0"][2]), mu0).sum())
+            pm.Deterministic("zp", zp_dev + zp_mean, dims="participant")
+            beta0 = sample_mu0[ci] + sigma0 * z0 + sigma_p * zp_dev[a["participant_of_trial"]]
         beta1 = mu1[ci] + sigma1 * z1
         mean = beta1[trial_idx] * a["m"] + beta0[trial_idx]
         if d.covariates:
