@@ -3,7 +3,8 @@
 A scripted page on the real websocket (a real `hai serve` on loopback): it answers the
 server's clock probes at once with its own clock, sends input with event times, and
 reports what it "drew" at each tick. The test process and the server share the machine's
-monotonic clock, so the page's clock here is that clock shifted by a known amount.
+monotonic clock, so the page's clock here is that clock shifted by a known amount: it reads
+0 when this module loads, as a page's performance.now() does when the page loads.
 """
 
 from __future__ import annotations
@@ -23,7 +24,10 @@ from app.live.wire import DRAWN_BATCH, CloseCode
 from evidence import until_paused
 from hai_server import ServerProcess
 
-PAGE_SHIFT = 1000.0  # s: the page's clock reads the monotonic clock minus this
+#: s: the page's clock reads the monotonic clock minus this. Not a constant: the monotonic clock
+#: counts from the machine's boot, and a page's clock is never negative (the server refuses
+#: negative times), so a fixed shift failed on a machine up for less than the shift.
+PAGE_SHIFT = time.monotonic()
 
 
 class Page:
