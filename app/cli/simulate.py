@@ -102,6 +102,9 @@ def sbc(
     seed: int = typer.Option(1),
     workers: int = typer.Option(1, help="local Dask worker processes"),
     scheduler: str = typer.Option(None, help="address of a running Dask scheduler"),
+    repeated: bool = typer.Option(
+        False, "--repeated", help="the repeated-measures model (participant level, trial order, spreads per condition)"
+    ),
     as_json: bool = typer.Option(False, "--json", help='last line: {"parameters": {name: {"chi2_p", ...}}, ...}'),
 ) -> None:
     """Simulation-based calibration of the Bayesian model: a rank histogram and a chi-square uniformity test per parameter."""
@@ -110,7 +113,7 @@ def sbc(
     from experiments.simulation.sbc import SBCConfig, rank_figure, run_sbc
 
     try:
-        cfg = SBCConfig(datasets=datasets, draws=draws, thin=thin, warmup=warmup, bins=bins, seed=seed)
+        cfg = SBCConfig(datasets=datasets, draws=draws, thin=thin, warmup=warmup, bins=bins, seed=seed, repeated=repeated)
         summary, results = run_sbc(cfg, workers=workers, scheduler=scheduler, progress=not as_json, log=lambda m: typer.echo(m, err=True))
     except ValueError as err:
         fail(str(err))

@@ -10,6 +10,10 @@ The data sets keep the paper's design (54 trials, 11 / 16 / 14 / 13 per conditio
 pole tasks at m = 1..10 less two object tasks), so the model is compiled once per worker
 and refitted to each new outcome (``y_obs`` is shared data in experiments/analysis/bayes.py).
 Data sets run on Dask as the sweep does; each is seeded by its index.
+
+``repeated`` checks the model `hai analyze` reports beside the paper's (results.json
+``repeated.bayes``): each condition's own spreads, a participant level and the trial order,
+on the same design shared by 23 participants as `hai simulate experiment` shares it.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ import numpy as np
 import pandas as pd
 import scipy.stats
 
-from experiments.simulation.design import PAPER_CONDITIONS, PAPER_COUNTS
+from experiments.simulation.design import PAPER_CONDITIONS, PAPER_COUNTS, assign
 
 #: The paper's protocol has two object tasks among ten; their places here are fixed.
 OBJECT_TASKS = (4, 8)
@@ -41,21 +45,27 @@ class SBCConfig:
     seed: int = 1
     conditions: tuple[str, ...] = PAPER_CONDITIONS
     counts: tuple[int, ...] = PAPER_COUNTS
+    repeated: bool = False
 
 
 def design(cfg: SBCConfig) -> pd.DataFrame:
-    """trial_id, condition, m of every pole task of the design."""
+    """trial_id, condition, m of every pole task of the design; with ``repeated`` also
+    participant_id and order (0 for a participant's first trial)."""
+    if cfg.repeated:
+        trials = [(f"p{a.index:02d}", k, c) for a in assign(cfg.counts, cfg.conditions, seed=cfg.seed) for k, c in enumerate(a.conditions)]
+    else:
+        trials = [(None, 0, c) for c, n in zip(cfg.conditions, cfg.counts) for _ in range(n)]
     rows = []
-    i = 0
-    for cond, n in zip(cfg.conditions, cfg.counts):
-        for _ in range(n):
-            i += 1
-            rows += [{"trial_id": f"t{i:03d}", "condition": cond, "m": float(m)} for m in range(1, 11) if m not in OBJECT_TASKS]
+    for i, (person, order, cond) in enumerate(trials, start=1):
+        extra = {"participant_id": person, "order": float(order)} if cfg.repeated else {}
+        rows += [{"trial_id": f"t{i:03d}", "condition": cond, "m": float(m), **extra} for m in range(1, 11) if m not in OBJECT_TASKS]
     return pd.DataFrame(rows)
 
 
-def prior_draw(rng: np.random.Generator, conditions: Sequence[str]) -> dict[str, float]:
-    """One draw of every scalar parameter from experiments/analysis/bayes.py's priors, named as reported (mu0[psi=0.001], ...)."""
+def prior_draw(rng: np.random.Generator, conditions: Sequence[str], repeated: bool = False) -> dict[str, float]:
+    """One draw of every scalar parameter from experiments/analysis/bayes.py's priors, named as
+    reported (mu0[psi=0.001], ...); with ``repeated`` the spreads per condition (sigma0[RW], ...),
+    sigma_p and the order's slope gamma."""
     from experiments.analysis.bayes import PRIORS
 
     k = len(conditions)
@@ -63,18 +73,33 @@ def prior_draw(rng: np.random.Generator, conditions: Sequence[str]) -> dict[str,
     mu1 = rng.normal(PRIORS["mu1"][1], PRIORS["mu1"][2], k)
     out = {f"mu0[{c}]": float(v) for c, v in zip(conditions, mu0)} | {f"mu1[{c}]": float(v) for c, v in zip(conditions, mu1)}
     for s in ("sigma0", "sigma1", "sigma2"):
-        out[s] = float(abs(rng.normal(0.0, PRIORS[s][1])))
+        if repeated:
+            out |= {f"{s}[{c}]": float(v) for c, v in zip(conditions, np.abs(rng.normal(0.0, PRIORS[s][1], k)))}
+        else:
+            out[s] = float(abs(rng.normal(0.0, PRIORS[s][1])))
+    if repeated:
+        out["sigma_p"] = float(abs(rng.normal(0.0, PRIORS["sigma_p"][1])))
+        out["gamma"] = float(rng.normal(PRIORS["gamma"][1], PRIORS["gamma"][2]))
     return out
 
 
 def simulate(d: pd.DataFrame, theta: Mapping[str, float], rng: np.random.Generator) -> np.ndarray:
-    """a_void of every row of the design under the model (paper Eq. 8-10) with parameters ``theta``."""
+    """a_void of every row of the design under the model (paper Eq. 8-10) with parameters
+    ``theta``; with sigma_p in it, each participant's intercept drawn N(0, sigma_p) (the
+    model's population, which bayes.py samples in other coordinates) and gamma per trial of order."""
     trials, idx = np.unique(d["trial_id"].to_numpy(str), return_inverse=True)
     cond = d.groupby("trial_id", sort=True)["condition"].first().reindex(trials).to_numpy(str)
-    b0 = np.array([theta[f"mu0[{c}]"] for c in cond]) + theta["sigma0"] * rng.standard_normal(len(trials))
-    b1 = np.array([theta[f"mu1[{c}]"] for c in cond]) + theta["sigma1"] * rng.standard_normal(len(trials))
-    m = d["m"].to_numpy(float)
-    return b1[idx] * m + b0[idx] + theta["sigma2"] * rng.standard_normal(len(d))
+
+    def spread(name: str) -> np.ndarray:  # per trial: the condition's own, else the shared one
+        return np.array([theta.get(f"{name}[{c}]", theta.get(name, np.nan)) for c in cond])
+
+    b0 = np.array([theta[f"mu0[{c}]"] for c in cond]) + spread("sigma0") * rng.standard_normal(len(trials))
+    b1 = np.array([theta[f"mu1[{c}]"] for c in cond]) + spread("sigma1") * rng.standard_normal(len(trials))
+    mean = b1[idx] * d["m"].to_numpy(float) + b0[idx]
+    if "sigma_p" in theta:
+        people, p_idx = np.unique(d["participant_id"].to_numpy(str), return_inverse=True)
+        mean = mean + theta["sigma_p"] * rng.standard_normal(len(people))[p_idx] + theta["gamma"] * d["order"].to_numpy(float)
+    return mean + spread("sigma2")[idx] * rng.standard_normal(len(d))
 
 
 def ranks(truth: float, draws: np.ndarray) -> int:
@@ -98,6 +123,11 @@ def _compiled(cfg: SBCConfig, d: pd.DataFrame, y: np.ndarray) -> Any:
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
+        if cfg.repeated:
+            kept = [*SUMMARISED, "gamma", "sigma_p"]
+            return compiled_model(
+                d.assign(a_void=y), list(cfg.conditions), kept, ("order",), participant_level=True, spreads_by_condition=True
+            )
         return compiled_model(d.assign(a_void=y), list(cfg.conditions), SUMMARISED)
 
 
@@ -108,7 +138,7 @@ def run_dataset(index: int, cfg: SBCConfig) -> dict[str, Any]:
     t0 = time.perf_counter()
     rng = np.random.default_rng([cfg.seed, index])
     d = design(cfg)
-    theta = prior_draw(rng, cfg.conditions)
+    theta = prior_draw(rng, cfg.conditions, cfg.repeated)
     y = simulate(d, theta, rng)
     compiled = _compiled(cfg, d, y)
     with warnings.catch_warnings():
@@ -131,7 +161,7 @@ def summarise(results: Sequence[Mapping[str, Any]], cfg: SBCConfig) -> dict[str,
     return {
         "parameters": params,
         "datasets": len(results),
-        "draws": cfg.draws, "thin": cfg.thin, "warmup": cfg.warmup, "bins": cfg.bins,
+        "draws": cfg.draws, "thin": cfg.thin, "warmup": cfg.warmup, "bins": cfg.bins, "repeated": cfg.repeated,
         "divergent_datasets": int(sum(r["divergences"] > 0 for r in results)),
         "seconds_per_dataset_median": float(np.median([r["seconds"] for r in results])),
     }  # fmt: skip

@@ -68,6 +68,30 @@ def test_one_data_set_of_the_bayesian_model_gives_a_rank_per_parameter() -> None
     assert isinstance(pd.Series(s["parameters"]["sigma2"]["counts"]).sum(), np.integer)
 
 
+def test_the_repeated_design_and_draw_follow_the_participants_and_the_order() -> None:
+    cfg = sbc.SBCConfig(repeated=True)
+    d = sbc.design(cfg)
+    assert d["trial_id"].nunique() == 54 and d["participant_id"].nunique() == 23
+    per_person = d.groupby("participant_id")["trial_id"].nunique()
+    assert per_person.max() <= 3 and set(d.groupby("trial_id")["order"].first()) == {0.0, 1.0, 2.0}
+    theta = sbc.prior_draw(np.random.default_rng(2), cfg.conditions, repeated=True)
+    assert {f"sigma2[{c}]" for c in cfg.conditions} | {"sigma_p", "gamma"} <= set(theta) and "sigma2" not in theta
+    # No trial or residual spread: a_void is the condition's line plus the participant's
+    # intercept (one per person, the same in each of their trials) plus gamma per trial of order.
+    theta |= {f"sigma{k}[{c}]": 0.0 for k in range(3) for c in cfg.conditions} | {"sigma_p": 0.2, "gamma": 0.05}
+    base = d["condition"].map(lambda c: theta[f"mu0[{c}]"]) + d["condition"].map(lambda c: theta[f"mu1[{c}]"]) * d["m"]
+    person = (sbc.simulate(d, theta, np.random.default_rng(3)) - base - 0.05 * d["order"]).groupby(d["participant_id"])
+    assert (person.max() - person.min()).max() < 1e-12 and person.first().std() > 0.05
+
+
+@pytest.mark.slow  # compiles the repeated-measures model (~20 s)
+def test_one_data_set_of_the_repeated_model_gives_a_rank_per_parameter() -> None:
+    cfg = sbc.SBCConfig(datasets=1, draws=19, thin=2, warmup=200, bins=10, repeated=True)
+    r = sbc.run_dataset(0, cfg)
+    assert set(r["ranks"]) == set(r["theta"]) and {"sigma_p", "gamma", "sigma0[RW]"} <= set(r["ranks"])
+    assert all(0 <= v <= 19 for v in r["ranks"].values())
+
+
 def test_cli_refuses_unequal_bins_and_power_refuses_bad_designs(tmp_path) -> None:
     from typer.testing import CliRunner
 
