@@ -65,6 +65,15 @@ PRIORS = {
     "sigma_p": ("HalfNormal", 0.5),
 }
 SAMPLERS = ("nutpie", "pymc")
+
+
+def target_accept(participant_level: bool) -> float:
+    """NUTS's target acceptance rate: the samplers' default 0.8 for the paper's model (no
+    divergences in its SBC); 0.95 with a participant level, whose SBC data sets diverged in
+    15 of 60 fits at 0.8 and in 1 of 200 at 0.95 (sampling about twice as long)."""
+    return 0.95 if participant_level else 0.8
+
+
 M_GRID = np.arange(1, 11, dtype=float)
 
 
@@ -289,7 +298,7 @@ def fit(
             t1 = time.perf_counter()
             idata = nutpie.sample(
                 compiled, draws=draws, tune=warmup, chains=chains, cores=cores, seed=seed,
-                save_warmup=False, progress_bar=progress,
+                save_warmup=False, progress_bar=progress, target_accept=target_accept(participant_level),
             )  # fmt: skip
         else:
             model = build_model(data, conditions, covariates, participant_level, spreads_by_condition)
@@ -298,6 +307,7 @@ def fit(
                 idata = pm.sample(
                     draws=draws, tune=warmup, chains=chains, cores=cores, random_seed=seed,
                     progressbar=progress, compute_convergence_checks=False, var_names=kept,
+                    target_accept=target_accept(participant_level),
                 )  # fmt: skip
         t2 = time.perf_counter()
         post = idata.posterior
@@ -352,6 +362,7 @@ def fit(
         "sampler": sampler,
         "seed": seed,
         "divergences": divergences,
+        "target_accept": target_accept(participant_level),
         "rhat_max": float(max(float(rhat["mu0"].max()), float(rhat["mu1"].max()))),
         "ess_bulk_min": float(min(float(ess["mu0"].min()), float(ess["mu1"].min()))),
         "spreads_by_condition": spreads_by_condition,

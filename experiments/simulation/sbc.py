@@ -135,6 +135,8 @@ def run_dataset(index: int, cfg: SBCConfig) -> dict[str, Any]:
     """Draw, simulate and fit data set ``index``; its ranks per parameter and the sampler's diagnostics."""
     import nutpie
 
+    from experiments.analysis.bayes import target_accept
+
     t0 = time.perf_counter()
     rng = np.random.default_rng([cfg.seed, index])
     d = design(cfg)
@@ -144,7 +146,8 @@ def run_dataset(index: int, cfg: SBCConfig) -> dict[str, Any]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         idata = nutpie.sample(compiled, draws=cfg.draws * cfg.thin, tune=cfg.warmup, chains=1, cores=1,
-                              seed=int(rng.integers(2**31)), save_warmup=False, progress_bar=False)  # fmt: skip
+                              seed=int(rng.integers(2**31)), save_warmup=False, progress_bar=False,
+                              target_accept=target_accept(cfg.repeated))  # fmt: skip
     post = idata.posterior.isel(draw=slice(cfg.thin - 1, None, cfg.thin))
     out: dict[str, int] = {}
     for name, true in theta.items():
@@ -156,12 +159,15 @@ def run_dataset(index: int, cfg: SBCConfig) -> dict[str, Any]:
 
 
 def summarise(results: Sequence[Mapping[str, Any]], cfg: SBCConfig) -> dict[str, Any]:
+    from experiments.analysis.bayes import target_accept
+
     names = list(results[0]["ranks"])
     params = {n: uniformity(np.array([r["ranks"][n] for r in results]), cfg.draws, cfg.bins) for n in names}
     return {
         "parameters": params,
         "datasets": len(results),
         "draws": cfg.draws, "thin": cfg.thin, "warmup": cfg.warmup, "bins": cfg.bins, "repeated": cfg.repeated,
+        "target_accept": target_accept(cfg.repeated),
         "divergent_datasets": int(sum(r["divergences"] > 0 for r in results)),
         "seconds_per_dataset_median": float(np.median([r["seconds"] for r in results])),
     }  # fmt: skip

@@ -54,6 +54,7 @@ def test_chains_converge(recovered) -> None:
         assert s["ess_min"] > 400
     assert recovered.mcmc["draws"] == 4 * 800
     assert recovered.mcmc["divergences"] == 0
+    assert recovered.mcmc["target_accept"] == 0.8  # the paper's model at the samplers' default
 
 
 def test_curves_follow_the_posterior_means(recovered) -> None:

@@ -210,3 +210,4 @@ def test_bayesian_model_with_a_participant_level_recovers_its_sd_and_the_trial_o
     assert 0.09 < fit.mcmc["sigma_p_mean"] < 0.25
     assert fit.mcmc["gamma_mean"]["order"] == pytest.approx(0.05, abs=0.02)
     assert fit.mcmc["rhat_max"] < 1.05
+    assert fit.mcmc["target_accept"] == 0.95  # recorded: the participant level samples more carefully
