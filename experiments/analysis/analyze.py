@@ -150,8 +150,7 @@ def run_analysis(
     pole["order"] = pole["trial"].astype(int) - 1
     fit_rm = bayes.fit(
         pole[["trial_id", "participant_id", "condition", "m", "a_void", "order"]], order, chains=chains, iterations=iter,
-        warmup=warmup, seed=seed, sampler=sampler, progress=progress, covariates=("order",), participant_level=True,
-        spreads_by_condition=True,
+        warmup=warmup, seed=seed, sampler=sampler, progress=progress, **bayes.REPEATED,
     )  # fmt: skip
     rm = {
         "avoid": repeated.per_trial_mixed(trials, order, "a_void"),

@@ -67,6 +67,16 @@ PRIORS = {
 SAMPLERS = ("nutpie", "pymc")
 
 
+#: The repeated-measures model `hai analyze` reports beside the paper's (results.json
+#: ``repeated.bayes``), as `fit`'s options; SBC calibrates the same model.
+REPEATED: dict[str, Any] = {"covariates": ("order",), "participant_level": True, "spreads_by_condition": True}
+
+
+def kept_variables(covariates: Sequence[str], participant_level: bool) -> list[str]:
+    """The variables a fit keeps in its trace: the summarised ones, gamma and sigma_p when present."""
+    return [*SUMMARISED] + (["gamma"] if covariates else []) + (["sigma_p"] if participant_level else [])
+
+
 def target_accept(participant_level: bool) -> float:
     """NUTS's target acceptance rate: the samplers' default 0.8 for the paper's model (no
     divergences in its SBC); 0.95 with a participant level, whose SBC data sets diverged in
@@ -288,7 +298,8 @@ def fit(
     draws = iterations - warmup
     cores = cores or max(1, min(chains, os.cpu_count() or 1))
     t0 = time.perf_counter()
-    kept = [*SUMMARISED] + (["gamma"] if covariates else []) + (["sigma_p"] if participant_level else [])
+    kept = kept_variables(covariates, participant_level)
+    accept = target_accept(participant_level)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         if sampler == "nutpie":
@@ -298,7 +309,7 @@ def fit(
             t1 = time.perf_counter()
             idata = nutpie.sample(
                 compiled, draws=draws, tune=warmup, chains=chains, cores=cores, seed=seed,
-                save_warmup=False, progress_bar=progress, target_accept=target_accept(participant_level),
+                save_warmup=False, progress_bar=progress, target_accept=accept,
             )  # fmt: skip
         else:
             model = build_model(data, conditions, covariates, participant_level, spreads_by_condition)
@@ -307,7 +318,7 @@ def fit(
                 idata = pm.sample(
                     draws=draws, tune=warmup, chains=chains, cores=cores, random_seed=seed,
                     progressbar=progress, compute_convergence_checks=False, var_names=kept,
-                    target_accept=target_accept(participant_level),
+                    target_accept=accept,
                 )  # fmt: skip
         t2 = time.perf_counter()
         post = idata.posterior
@@ -362,7 +373,7 @@ def fit(
         "sampler": sampler,
         "seed": seed,
         "divergences": divergences,
-        "target_accept": target_accept(participant_level),
+        "target_accept": accept,
         "rhat_max": float(max(float(rhat["mu0"].max()), float(rhat["mu1"].max()))),
         "ess_bulk_min": float(min(float(ess["mu0"].min()), float(ess["mu1"].min()))),
         "spreads_by_condition": spreads_by_condition,

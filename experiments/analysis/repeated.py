@@ -15,8 +15,7 @@ the paper's fixed effects and add the levels its design has:
 - ``disagreements``: where the paper's tests and these reach different conclusions at 0.05.
 
 The Bayesian regression with a participant level, trial order and each condition's own spreads
-is experiments/analysis/bayes.py (``participant_level=True``, the ``order`` covariate,
-``spreads_by_condition=True``).
+is experiments/analysis/bayes.py's ``REPEATED`` options to ``fit``.
 """
 
 from __future__ import annotations

@@ -91,7 +91,7 @@ def simulate(d: pd.DataFrame, theta: Mapping[str, float], rng: np.random.Generat
     cond = d.groupby("trial_id", sort=True)["condition"].first().reindex(trials).to_numpy(str)
 
     def spread(name: str) -> np.ndarray:  # per trial: the condition's own, else the shared one
-        return np.array([theta.get(f"{name}[{c}]", theta.get(name, np.nan)) for c in cond])
+        return np.array([theta[f"{name}[{c}]"] if f"{name}[{c}]" in theta else theta[name] for c in cond])
 
     b0 = np.array([theta[f"mu0[{c}]"] for c in cond]) + spread("sigma0") * rng.standard_normal(len(trials))
     b1 = np.array([theta[f"mu1[{c}]"] for c in cond]) + spread("sigma1") * rng.standard_normal(len(trials))
@@ -119,16 +119,13 @@ def uniformity(r: np.ndarray, n_draws: int, bins: int) -> dict[str, Any]:
 def _compiled(cfg: SBCConfig, d: pd.DataFrame, y: np.ndarray) -> Any:
     """The model for this design with outcomes ``y``: compiled once per worker process
     (experiments/analysis/bayes.py keeps it; numba's compilation dominates a small fit)."""
-    from experiments.analysis.bayes import SUMMARISED, compiled_model
+    from experiments.analysis.bayes import REPEATED, compiled_model, kept_variables
 
+    options: dict[str, Any] = REPEATED if cfg.repeated else {}
+    kept = kept_variables(options.get("covariates", ()), options.get("participant_level", False))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        if cfg.repeated:
-            kept = [*SUMMARISED, "gamma", "sigma_p"]
-            return compiled_model(
-                d.assign(a_void=y), list(cfg.conditions), kept, ("order",), participant_level=True, spreads_by_condition=True
-            )
-        return compiled_model(d.assign(a_void=y), list(cfg.conditions), SUMMARISED)
+        return compiled_model(d.assign(a_void=y), list(cfg.conditions), kept, **options)
 
 
 def run_dataset(index: int, cfg: SBCConfig) -> dict[str, Any]:
