@@ -97,6 +97,9 @@ class Settings(BaseSettings):
         le=600,
         description="SQLite: how long a statement waits for another process's write lock before it fails (the writer then retries)",
     )
+    gc_pace_s: float = Field(
+        0.05, ge=0, le=1.0, description="s between the loop's young collections (app/live/gcpace.py); 0: CPython's trigger"
+    )
     trail_seconds: float = Field(60.0, gt=0, le=600)
     second_tab: Literal["takeover", "refuse"] = "takeover"
     ws_max_message_bytes: int = Field(2048, ge=256, le=65536, description="key websocket: larger messages are dropped")

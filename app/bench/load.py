@@ -345,6 +345,10 @@ def run_load(
         # the CPU figures are a trial's when this is near 100.
         "rows_in_trials_pct": round(100.0 * acc["rows_in_trials"] / max(1, acc["rows_total"]), 1),
         "writer_rows": writer_rows,
+        # The loop's garbage-collection passes since the server started (app/live/gcpace.py):
+        # by generation, how many and the longest in ms.
+        "gc_passes": (st.get("gc") or {}).get("passes"),
+        "gc_slowest_ms": (st.get("gc") or {}).get("slowest_ms"),
         "writer_errors": (idle.get("writer") or {}).get("errors"),
         "extra_rows": acc["extra_rows"],
         "unreported_gaps": sum(max(0, p["gaps"] - p["missed"]) for p in acc["per"].values()),

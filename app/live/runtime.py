@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 from app.flow import IllegalMove, Move, ParticipantFlow, SessionStatus, Transition
 from app.live.clock import ConnectLimiter, TickStats, free_slot
+from app.live.gcpace import GcPacer
 from app.live.leases import Leases
 from app.live.rings import Trails
 from app.live.screens import ended, taken_over
@@ -52,6 +53,7 @@ class Runtime:
         self._watch: asyncio.Task[None] | None = None
         self._evictor: asyncio.Task[None] | None = None
         self.evicted = 0
+        self.gc = GcPacer(young_s=settings.gc_pace_s)
 
     # --- lifecycle -------------------------------------------------------------------------
 
@@ -62,6 +64,7 @@ class Runtime:
         self._watch = loop.create_task(self._watch_storage(), name="storage-watch")
         self._evictor = loop.create_task(self._evict_idle(), name="idle-evict")
         self.leases.start(loop)
+        self.gc.start(loop)
 
     async def _watch_storage(self) -> None:
         """The writer's state, followed on the loop: unavailable storage pauses every trial at once."""
@@ -134,6 +137,7 @@ class Runtime:
         for task in (self._watch, self._evictor):
             if task is not None:
                 task.cancel()
+        self.gc.stop()
         for s in list(self.sessions.values()):
             s.flow.request_pause()
         tasks = [s.task for s in self.sessions.values() if s.task is not None]
@@ -366,6 +370,7 @@ class Runtime:
             "loaded": len(self.sessions),
             "evicted": self.evicted,
             "malformed_messages": self.malformed_total,
+            "gc": {"passes": list(self.gc.passes), "slowest_ms": [round(ms, 2) for ms in self.gc.slowest_ms]},
             "store_calls_on_loop": self.store.calls_on_loop,
             "store_loop_guard": "strict" if self.settings.strict_loop else "log",
             "storage": self.store.storage_state(),

@@ -8,7 +8,6 @@ served as files.
 from __future__ import annotations
 
 import asyncio
-import gc
 import logging
 import sys
 from collections.abc import AsyncIterator
@@ -52,12 +51,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         # The GIL switch interval bounds how long the writer's thread can delay a tick.
         sys.setswitchinterval(0.001)
-        runtime.bind(asyncio.get_running_loop())
-        # A full collection over everything imported (numpy, pandas, viser, ...) stalls the
-        # loop for up to ~100 ms, i.e. missed ticks. Freezing moves it all out of the
-        # collector's view; only objects made while serving are ever scanned.
-        gc.collect()
-        gc.freeze()
+        runtime.bind(asyncio.get_running_loop())  # with the garbage collector's pacing (app/live/gcpace.py)
         try:
             yield
         finally:
