@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import asyncio
 import gc
+import threading
+from concurrent.futures import ThreadPoolExecutor
 
 from app.live.gcpace import SAFETY_THRESHOLD, GcPacer
 
@@ -18,15 +20,18 @@ def _churn(keep: list[list[int]]) -> None:
 
 def test_while_the_pacer_runs_every_collection_is_one_of_its_passes_at_its_cadence() -> None:
     seen: list[int] = []
+    loop_thread: list[int] = []
 
     def watch(phase: str, info: dict[str, int]) -> None:
-        if phase == "start":
+        # Only this loop's collections: another thread of this worker may collect meanwhile.
+        if phase == "start" and threading.get_ident() in loop_thread:
             seen.append(info["generation"])
 
     before = gc.get_threshold()
     pacer = GcPacer(young_s=0.01, middle_every=4, full_s=0.25)
 
     async def main() -> None:
+        loop_thread.append(threading.get_ident())
         pacer.start(asyncio.get_running_loop())
         assert gc.get_threshold()[0] == SAFETY_THRESHOLD
         gc.callbacks.append(watch)
@@ -41,8 +46,11 @@ def test_while_the_pacer_runs_every_collection_is_one_of_its_passes_at_its_caden
             gc.callbacks.remove(watch)
             pacer.stop()
 
+    # A loop of its own in a thread of its own: this worker's main thread may have a loop
+    # running already (Playwright's sync API, from a browser test before this one).
     try:
-        asyncio.run(main())
+        with ThreadPoolExecutor(1) as pool:
+            pool.submit(asyncio.run, main()).result(timeout=30)
         assert gc.get_threshold() == before  # given back as it was
         assert gc.get_freeze_count() > 0  # what was imported before serving is out of view
         assert sorted(seen) == sorted([0] * pacer.passes[0] + [1] * pacer.passes[1] + [2] * pacer.passes[2])
