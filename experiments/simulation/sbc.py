@@ -116,12 +116,25 @@ def uniformity(r: np.ndarray, n_draws: int, bins: int) -> dict[str, Any]:
     return {"counts": counts.tolist(), "chi2": float(chi2), "chi2_p": float(p)}
 
 
+def _fit_options(cfg: SBCConfig) -> dict[str, Any]:
+    """`bayes.fit`'s options for the model calibrated: the repeated-measures one's or none."""
+    from experiments.analysis.bayes import REPEATED
+
+    return REPEATED if cfg.repeated else {}
+
+
+def _target_accept(cfg: SBCConfig) -> float:
+    from experiments.analysis.bayes import target_accept
+
+    return target_accept(bool(_fit_options(cfg).get("participant_level", False)))
+
+
 def _compiled(cfg: SBCConfig, d: pd.DataFrame, y: np.ndarray) -> Any:
     """The model for this design with outcomes ``y``: compiled once per worker process
     (experiments/analysis/bayes.py keeps it; numba's compilation dominates a small fit)."""
-    from experiments.analysis.bayes import REPEATED, compiled_model, kept_variables
+    from experiments.analysis.bayes import compiled_model, kept_variables
 
-    options: dict[str, Any] = REPEATED if cfg.repeated else {}
+    options = _fit_options(cfg)
     kept = kept_variables(options.get("covariates", ()), options.get("participant_level", False))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -131,8 +144,6 @@ def _compiled(cfg: SBCConfig, d: pd.DataFrame, y: np.ndarray) -> Any:
 def run_dataset(index: int, cfg: SBCConfig) -> dict[str, Any]:
     """Draw, simulate and fit data set ``index``; its ranks per parameter and the sampler's diagnostics."""
     import nutpie
-
-    from experiments.analysis.bayes import target_accept
 
     t0 = time.perf_counter()
     rng = np.random.default_rng([cfg.seed, index])
@@ -144,7 +155,7 @@ def run_dataset(index: int, cfg: SBCConfig) -> dict[str, Any]:
         warnings.simplefilter("ignore")
         idata = nutpie.sample(compiled, draws=cfg.draws * cfg.thin, tune=cfg.warmup, chains=1, cores=1,
                               seed=int(rng.integers(2**31)), save_warmup=False, progress_bar=False,
-                              target_accept=target_accept(cfg.repeated))  # fmt: skip
+                              target_accept=_target_accept(cfg))  # fmt: skip
     post = idata.posterior.isel(draw=slice(cfg.thin - 1, None, cfg.thin))
     out: dict[str, int] = {}
     for name, true in theta.items():
@@ -156,15 +167,13 @@ def run_dataset(index: int, cfg: SBCConfig) -> dict[str, Any]:
 
 
 def summarise(results: Sequence[Mapping[str, Any]], cfg: SBCConfig) -> dict[str, Any]:
-    from experiments.analysis.bayes import target_accept
-
     names = list(results[0]["ranks"])
     params = {n: uniformity(np.array([r["ranks"][n] for r in results]), cfg.draws, cfg.bins) for n in names}
     return {
         "parameters": params,
         "datasets": len(results),
         "draws": cfg.draws, "thin": cfg.thin, "warmup": cfg.warmup, "bins": cfg.bins, "repeated": cfg.repeated,
-        "target_accept": target_accept(cfg.repeated),
+        "target_accept": _target_accept(cfg),
         "divergent_datasets": int(sum(r["divergences"] > 0 for r in results)),
         "seconds_per_dataset_median": float(np.median([r["seconds"] for r in results])),
     }  # fmt: skip
