@@ -25,7 +25,8 @@ What it does:
    is the participant's computer's work and is left out. Without ``--views`` the rows go
    to the writer unreported after the server's `drawn_wait`.
 3. After a warm-up the server's timing record is reset and the server's memory is read;
-   the run lasts `--minutes`; then the memory is read again, the participants close their
+   the run lasts `--minutes`, during which the machine's CPU counters and the server's
+   /metrics are read once a second (the hypervisor's steal, `app/bench/machine.py`); then the memory is read again, the participants close their
    pages (the server logs `paused`), the server is stopped cleanly (SIGINT) and the file
    is checked (lost rows, `PRAGMA integrity_check`, the export).
 
@@ -61,6 +62,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from app.bench.machine import Sample, cpu_times, lateness, split_by_steal
 from app.bench.walker import Ctx, Eyes, Walker, walker
 
 if TYPE_CHECKING:
@@ -134,6 +136,7 @@ async def _drive(srv: BenchServer, n: int, minutes: float, warmup: float, log: A
             series = [(0.0, rss_start)]
             t0 = time.monotonic()
             duration = minutes * 60.0
+            machine = asyncio.create_task(_sample_machine(http, srv.base, t0 + duration))
             while (left := duration - (time.monotonic() - t0)) > 0:
                 await asyncio.sleep(min(10.0, left))
                 el = time.monotonic() - t0
@@ -151,6 +154,7 @@ async def _drive(srv: BenchServer, n: int, minutes: float, warmup: float, log: A
             waited_share = (runqueue_wait_s(srv.proc.pid) - wait_start) / (time.monotonic() - t_cpu)
             st_run = await asyncio.to_thread(srv.stats)
             running_at_end = st_run["running"]
+            steal = split_by_steal(await machine)
         finally:
             stop.set()
             await asyncio.wait_for(asyncio.gather(*tasks, return_exceptions=True), 60)
@@ -184,8 +188,27 @@ async def _drive(srv: BenchServer, n: int, minutes: float, warmup: float, log: A
         walkers=walkers,
         running_at_end=running_at_end,
         eyes_errors=eyes.errors,
+        steal=steal,
     )
     return out
+
+
+async def _sample_machine(http: Any, base: str, until: float) -> list[Sample]:
+    """Once a second until `until`: the machine's CPU counters and the server's tick counts
+    (its /metrics, which a loopback request may read without a token)."""
+    budget_s = TARGETS["tick_late_ms_p99"] / 1000.0
+    samples: list[Sample] = []
+    while True:
+        cpu = cpu_times()
+        r = await http.get(f"{base}/metrics")
+        r.raise_for_status()
+        if cpu is None:
+            return []
+        samples.append(Sample(cpu, lateness(r.text, budget_s)))
+        left = until - time.monotonic()
+        if left <= 0:
+            return samples
+        await asyncio.sleep(min(1.0, left))
 
 
 def _account(db_path: Path, live: dict[str, dict[str, Any]]) -> dict[str, Any]:
@@ -326,6 +349,9 @@ def run_load(
         # simulated pages themselves): tick lateness beyond the server's own doing.
         "server_loop_waited_for_cpu_pct": round(100 * got["waited_share"], 2),
         "cpu_pct_of_core_per_participant": round(100 * got["cpu_share"] / participants, 3),
+        # The hypervisor's share of the machine's CPU time during the run, and the ticks over
+        # the 5 ms budget in the seconds it took none and in those it took some (app/bench/machine.py).
+        **got["steal"],
         # The same for every tick run (20 a second each): a starved server runs fewer ticks, not
         # cheaper ones, and the figure above then flatters it.
         "cpu_pct_of_core_per_participant_at_20hz": round(100 * got["cpu_share"] / (st["ticks"] / (minutes * 60.0) / 20.0), 3)
@@ -385,6 +411,10 @@ def run_load(
     return result
 
 
+def _num(v: float | None) -> str:
+    return "-" if v is None else f"{v:g}"
+
+
 # A printed table: its f-strings line up with the columns they print.
 # fmt: off
 def _print_table(r: dict[str, Any], series: list[tuple[float, float]], out: Any) -> None:
@@ -401,6 +431,9 @@ def _print_table(r: dict[str, Any], series: list[tuple[float, float]], out: Any)
         ("missed ticks", f"{r['missed_ticks']} of {r['ticks'] + r['missed_ticks']}", "", ""),
         ("server CPU", f"{r['server_cpu_cores']:.3f} cores ({r['cpu_pct_of_core_per_participant']:.2f} % of a core per participant)", "", ""),
         ("server loop waiting for a CPU", f"{r['server_loop_waited_for_cpu_pct']:.1f} % of the time (other processes ran)", "", ""),
+        ("the hypervisor's steal", f"{_num(r['machine_steal_pct'])} % of the machine's CPU time; ticks over 5 ms: "
+                                   f"{_num(r['late_over_budget_pct_without_steal'])} % in the {r['seconds_without_steal']} s without steal, "
+                                   f"{_num(r['late_over_budget_pct_with_steal'])} % in the {r['seconds_with_steal']} s with", "", ""),
         ("memory per participant", f"{r['rss_mb_per_participant']:.2f} MiB (idle server {r['rss_mb_idle']:.1f} MiB)", "", ""),
         ("tick lateness p50 / max", f"{r['tick_late_ms_p50']} / {r['tick_late_ms_max']} ms", "", ""),
         ("rows in the file", f"{r['rows']} (writer committed {r['writer_rows']}, errors {r['writer_errors']}; "

@@ -79,3 +79,9 @@ def test_bench_load_with_views_answers_every_state_with_a_drawn_report_that_land
     # What is measured is a trial: the robot's model runs in every row.
     assert out["rows_in_trials_pct"] == 100.0, out
     assert "server CPU per participant with views" in r.stderr
+    # The machine, second by second (app/bench/machine.py): the 12 s split into seconds with and
+    # without the hypervisor's steal, and the share of ticks over 5 ms agreeing with the p99.
+    assert 10 <= out["seconds_with_steal"] + out["seconds_without_steal"] <= 13, out
+    assert 0 <= out["machine_steal_pct"] <= 100, out
+    over, p99 = out["late_over_budget_pct"], out["tick_late_ms_p99"]
+    assert not (over < 0.5 and p99 > 5.0) and not (over > 2.0 and p99 <= 5.0), out

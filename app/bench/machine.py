@@ -1,0 +1,102 @@
+"""What the machine did while a benchmark ran: the CPU time its hypervisor took (steal), second by second.
+
+On a virtual machine the host runs other guests on the same physical CPUs. The guest's
+kernel counts the time a CPU was taken from it as *steal* (/proc/stat); during it every
+process, the server's loop among them, simply does not run, so ticks start late whatever
+the server does. `hai bench load` therefore samples the machine's counters and the server's
+tick-lateness histogram (its `/metrics`, as a lab's monitoring reads it) once a second and
+splits the ticks over the budget between the seconds in which the hypervisor took nothing
+and those in which it took some. The target is judged on every tick all the same; the split
+says how much of a miss was the machine's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from prometheus_client.parser import text_string_to_metric_families
+
+#: The histogram of /metrics (app/web/metrics.py) whose buckets the split reads.
+LATENESS = "hai_tick_lateness_seconds"
+
+
+@dataclass(frozen=True)
+class CpuTimes:
+    """The machine's CPU counters (all CPUs, in USER_HZ jiffies) at one moment."""
+
+    steal: int
+    total: int
+
+
+def cpu_times() -> CpuTimes | None:
+    """Now, from /proc/stat's first line; None where there is none (not Linux)."""
+    try:
+        fields = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    except (OSError, ValueError):
+        return None
+    steal = fields[7] if len(fields) > 7 else 0
+    return CpuTimes(steal=steal, total=sum(fields[:8]))
+
+
+@dataclass(frozen=True)
+class Lateness:
+    """The server's tick counts so far: all ticks, and those within `budget_s`."""
+
+    ticks: int
+    within: int
+
+
+def lateness(metrics_text: str, budget_s: float) -> Lateness:
+    """The tick counts from a /metrics page; `budget_s` must be one of the histogram's bounds."""
+    for family in text_string_to_metric_families(metrics_text):
+        if family.name != LATENESS:
+            continue
+        within = count = None
+        for s in family.samples:
+            if s.name == LATENESS + "_bucket" and float(s.labels["le"]) == budget_s:
+                within = int(s.value)
+            elif s.name == LATENESS + "_count":
+                count = int(s.value)
+        if within is None or count is None:
+            raise ValueError(f"/metrics has no {LATENESS} bucket at {budget_s} s")
+        return Lateness(ticks=count, within=within)
+    raise ValueError(f"/metrics has no {LATENESS}")
+
+
+@dataclass(frozen=True)
+class Sample:
+    cpu: CpuTimes
+    late: Lateness
+
+
+def split_by_steal(samples: Sequence[Sample]) -> dict[str, Any]:
+    """Ticks over the budget in the intervals between consecutive samples, split by whether
+    the hypervisor took any CPU time in the interval; percentages of the ticks in each part
+    (None for a part with no ticks)."""
+    parts = {"free": [0, 0, 0], "stolen": [0, 0, 0]}  # intervals, ticks, ticks over the budget
+    steal = total = 0
+    for a, b in zip(samples, samples[1:]):
+        stolen = b.cpu.steal - a.cpu.steal
+        steal += stolen
+        total += b.cpu.total - a.cpu.total
+        part = parts["stolen" if stolen > 0 else "free"]
+        ticks = b.late.ticks - a.late.ticks
+        part[0] += 1
+        part[1] += ticks
+        part[2] += ticks - (b.late.within - a.late.within)
+
+    def pct(over: int, ticks: int) -> float | None:
+        return round(100.0 * over / ticks, 3) if ticks else None
+
+    free, stolen_part = parts["free"], parts["stolen"]
+    return {
+        "machine_steal_pct": round(100.0 * steal / total, 2) if total else None,
+        "seconds_without_steal": free[0],
+        "seconds_with_steal": stolen_part[0],
+        "late_over_budget_pct": pct(free[2] + stolen_part[2], free[1] + stolen_part[1]),
+        "late_over_budget_pct_without_steal": pct(free[2], free[1]),
+        "late_over_budget_pct_with_steal": pct(stolen_part[2], stolen_part[1]),
+    }
