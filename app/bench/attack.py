@@ -33,7 +33,8 @@ import sys
 import time
 from typing import Any
 
-from app.bench.load import _account, cpu_seconds, rss_mb
+from app.bench.load import _account
+from app.bench.machine import cpu_seconds, rss_mb
 from app.bench.walker import Ctx, Eyes, Walker, walker
 
 KINDS = ("none", "ping-flood", "fragments", "silent-sockets", "slow-sockets", "export", "link-flood")

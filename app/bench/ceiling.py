@@ -9,7 +9,8 @@ Beside it, the server's CPU time per tick it ran (``cpu_ms_per_tick``, from the 
 starved step) and how many participants' 20 ticks a second would fill one core
 (``participants_filling_one_core``, no headroom): on a shared machine the kernel may give
 the server less than a core, and then a step breaks for want of CPU, not for its cost.
-The machine's load average is printed beside each step.
+The machine's load average is printed beside each step, and the hypervisor's steal with
+the ticks over 5 ms in the seconds without it and with it (app/bench/machine.py).
 """
 
 from __future__ import annotations
@@ -19,9 +20,9 @@ import os
 import sys
 from typing import Any
 
-from app.bench.load import run_load
+from app.bench.load import TARGETS, fmt_figure, run_load
 
-BUDGET_P99_MS = 5.0
+BUDGET_P99_MS = TARGETS["tick_late_ms_p99"]
 MAX_MISSED_FRACTION = 0.001
 
 
@@ -90,6 +91,9 @@ def run_steps(counts: list[int], minutes: float, *, json_out: bool, warmup: floa
                     "lost_rows",
                     "server_cpu_cores",
                     "server_loop_waited_for_cpu_pct",
+                    "machine_steal_pct",
+                    "late_over_budget_pct_without_steal",
+                    "late_over_budget_pct_with_steal",
                     "cpu_pct_of_core_per_participant",
                     "cpu_ms_per_tick",
                     "rows_in_trials_pct",
@@ -104,12 +108,14 @@ def run_steps(counts: list[int], minutes: float, *, json_out: bool, warmup: floa
     }
     out = sys.stderr if json_out else sys.stdout
     print(
-        f"{'N':>5} {'late p99 ms':>12} {'missed':>8} {'lost':>5} {'CPU cores':>10} {'%core/p':>8} {'waited %':>9} {'MiB/p':>7} {'load':>6}  holds",
+        f"{'N':>5} {'late p99 ms':>12} {'missed':>8} {'lost':>5} {'CPU cores':>10} {'%core/p':>8} {'waited %':>9} {'steal %':>8} "
+        f"{'>5ms % (no steal/steal)':>24} {'MiB/p':>7} {'load':>6}  holds",
         file=out,
     )
     for s in steps:
         print(f"{s['step']:>5} {s['tick_late_ms_p99'] or float('nan'):>12.2f} {s['missed_ticks']:>8} {s['lost_rows']:>5} "
               f"{s['server_cpu_cores']:>10.3f} {s['cpu_pct_of_core_per_participant']:>8.2f} {s['server_loop_waited_for_cpu_pct']:>9.1f} "
+              f"{fmt_figure(s['machine_steal_pct']):>8} {fmt_figure(s['late_over_budget_pct_without_steal']) + ' / ' + fmt_figure(s['late_over_budget_pct_with_steal']):>24} "
               f"{s['rss_mb_per_participant']:>7.2f} "
               f"{s['load_avg_1m']:>6.2f}  {'yes' if s['holds'] else 'no: ' + s['why_not']}", file=out)  # fmt: skip
     print(

@@ -62,7 +62,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from app.bench.machine import Sample, cpu_times, lateness, split_by_steal
+from app.bench.machine import cpu_seconds, rss_mb, runqueue_wait_s, sample_each_second, split_by_steal
 from app.bench.walker import Ctx, Eyes, Walker, walker
 
 if TYPE_CHECKING:
@@ -70,26 +70,6 @@ if TYPE_CHECKING:
 
 TARGETS = {"lost_rows": 0, "tick_late_ms_p99": 5.0, "rss_growth_pct": 10.0}
 VIEWS_CPU_PCT = 1.0  # issue 28: the server's CPU per participant with the page drawing its view, % of a core
-
-
-def rss_mb(pid: int) -> float:
-    """Resident set size of a process (VmRSS in /proc/PID/status), MiB."""
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024.0
-    raise RuntimeError(f"no VmRSS for process {pid}")
-
-
-def runqueue_wait_s(pid: int) -> float:
-    """Seconds the process's main thread (the loop) was ready to run but waited for a CPU
-    (/proc/PID/schedstat): on a shared machine, what the others took from its ticks."""
-    return int(Path(f"/proc/{pid}/task/{pid}/schedstat").read_text().split()[1]) / 1e9
-
-
-def cpu_seconds(pid: int) -> float:
-    """User + system CPU time of a process and its threads so far (/proc/PID/stat), seconds."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 # --- the run -----------------------------------------------------------------------------------
@@ -136,7 +116,7 @@ async def _drive(srv: BenchServer, n: int, minutes: float, warmup: float, log: A
             series = [(0.0, rss_start)]
             t0 = time.monotonic()
             duration = minutes * 60.0
-            machine = asyncio.create_task(_sample_machine(http, srv.base, t0 + duration))
+            machine = asyncio.create_task(sample_each_second(http, srv.base, t0 + duration, TARGETS["tick_late_ms_p99"] / 1000.0))
             while (left := duration - (time.monotonic() - t0)) > 0:
                 await asyncio.sleep(min(10.0, left))
                 el = time.monotonic() - t0
@@ -191,24 +171,6 @@ async def _drive(srv: BenchServer, n: int, minutes: float, warmup: float, log: A
         steal=steal,
     )
     return out
-
-
-async def _sample_machine(http: Any, base: str, until: float) -> list[Sample]:
-    """Once a second until `until`: the machine's CPU counters and the server's tick counts
-    (its /metrics, which a loopback request may read without a token)."""
-    budget_s = TARGETS["tick_late_ms_p99"] / 1000.0
-    samples: list[Sample] = []
-    while True:
-        cpu = cpu_times()
-        r = await http.get(f"{base}/metrics")
-        r.raise_for_status()
-        if cpu is None:
-            return []
-        samples.append(Sample(cpu, lateness(r.text, budget_s)))
-        left = until - time.monotonic()
-        if left <= 0:
-            return samples
-        await asyncio.sleep(min(1.0, left))
 
 
 def _account(db_path: Path, live: dict[str, dict[str, Any]]) -> dict[str, Any]:
@@ -411,7 +373,8 @@ def run_load(
     return result
 
 
-def _num(v: float | None) -> str:
+def fmt_figure(v: float | None) -> str:
+    """A figure for a printed table: '-' where there is none."""
     return "-" if v is None else f"{v:g}"
 
 
@@ -431,9 +394,9 @@ def _print_table(r: dict[str, Any], series: list[tuple[float, float]], out: Any)
         ("missed ticks", f"{r['missed_ticks']} of {r['ticks'] + r['missed_ticks']}", "", ""),
         ("server CPU", f"{r['server_cpu_cores']:.3f} cores ({r['cpu_pct_of_core_per_participant']:.2f} % of a core per participant)", "", ""),
         ("server loop waiting for a CPU", f"{r['server_loop_waited_for_cpu_pct']:.1f} % of the time (other processes ran)", "", ""),
-        ("the hypervisor's steal", f"{_num(r['machine_steal_pct'])} % of the machine's CPU time; ticks over 5 ms: "
-                                   f"{_num(r['late_over_budget_pct_without_steal'])} % in the {r['seconds_without_steal']} s without steal, "
-                                   f"{_num(r['late_over_budget_pct_with_steal'])} % in the {r['seconds_with_steal']} s with", "", ""),
+        ("the hypervisor's steal", f"{fmt_figure(r['machine_steal_pct'])} % of the machine's CPU time; ticks over 5 ms: "
+                                   f"{fmt_figure(r['late_over_budget_pct_without_steal'])} % in the {r['seconds_without_steal']} s without steal, "
+                                   f"{fmt_figure(r['late_over_budget_pct_with_steal'])} % in the {r['seconds_with_steal']} s with", "", ""),
         ("memory per participant", f"{r['rss_mb_per_participant']:.2f} MiB (idle server {r['rss_mb_idle']:.1f} MiB)", "", ""),
         ("tick lateness p50 / max", f"{r['tick_late_ms_p50']} / {r['tick_late_ms_max']} ms", "", ""),
         ("rows in the file", f"{r['rows']} (writer committed {r['writer_rows']}, errors {r['writer_errors']}; "

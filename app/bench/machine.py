@@ -1,4 +1,5 @@
-"""What the machine did while a benchmark ran: the CPU time its hypervisor took (steal), second by second.
+"""What the machine did while a benchmark ran: the server process's memory, CPU and waits for
+a CPU, and, second by second, the CPU time the hypervisor took (steal).
 
 On a virtual machine the host runs other guests on the same physical CPUs. The guest's
 kernel counts the time a CPU was taken from it as *steal* (/proc/stat); during it every
@@ -12,6 +13,9 @@ says how much of a miss was the machine's.
 
 from __future__ import annotations
 
+import asyncio
+import os
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +25,26 @@ from prometheus_client.parser import text_string_to_metric_families
 
 #: The histogram of /metrics (app/web/metrics.py) whose buckets the split reads.
 LATENESS = "hai_tick_lateness_seconds"
+
+
+def rss_mb(pid: int) -> float:
+    """Resident set size of a process (VmRSS in /proc/PID/status), MiB."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    raise RuntimeError(f"no VmRSS for process {pid}")
+
+
+def runqueue_wait_s(pid: int) -> float:
+    """Seconds the process's main thread (the loop) was ready to run but waited for a CPU
+    (/proc/PID/schedstat): on a shared machine, what the others took from its ticks."""
+    return int(Path(f"/proc/{pid}/task/{pid}/schedstat").read_text().split()[1]) / 1e9
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process and its threads so far (/proc/PID/stat), seconds."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 @dataclass(frozen=True)
@@ -100,3 +124,20 @@ def split_by_steal(samples: Sequence[Sample]) -> dict[str, Any]:
         "late_over_budget_pct_without_steal": pct(free[2], free[1]),
         "late_over_budget_pct_with_steal": pct(stolen_part[2], stolen_part[1]),
     }
+
+
+async def sample_each_second(http: Any, base: str, until: float, budget_s: float) -> list[Sample]:
+    """Once a second until `until`: the machine's CPU counters and the server's tick counts
+    (its /metrics, which a loopback request may read without a token)."""
+    samples: list[Sample] = []
+    while True:
+        cpu = cpu_times()
+        r = await http.get(f"{base}/metrics")
+        r.raise_for_status()
+        if cpu is None:
+            return []
+        samples.append(Sample(cpu, lateness(r.text, budget_s)))
+        left = until - time.monotonic()
+        if left <= 0:
+            return samples
+        await asyncio.sleep(min(1.0, left))

@@ -85,3 +85,7 @@ def test_bench_load_with_views_answers_every_state_with_a_drawn_report_that_land
     assert 0 <= out["machine_steal_pct"] <= 100, out
     over, p99 = out["late_over_budget_pct"], out["tick_late_ms_p99"]
     assert not (over < 0.5 and p99 > 5.0) and not (over > 2.0 and p99 <= 5.0), out
+    # The whole run's share lies between its two parts' (it is their average, weighted by ticks).
+    parts = [out[k] for k in ("late_over_budget_pct_without_steal", "late_over_budget_pct_with_steal") if out[k] is not None]
+    assert parts and min(parts) - 1e-3 <= over <= max(parts) + 1e-3, out
+    assert (out["seconds_with_steal"] == 0) == (out["late_over_budget_pct_with_steal"] is None), out
