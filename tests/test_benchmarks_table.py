@@ -60,3 +60,21 @@ def test_a_file_that_is_not_a_json_object_is_named(tmp_path: Path) -> None:
     (tmp_path / "server.json").write_text("[1, 2]")
     with pytest.raises(SystemExit, match="server.json holds a JSON list"):
         _table().render(tmp_path)
+
+
+def test_a_run_of_several_steps_shows_its_per_step_figures_in_step_order(tmp_path: Path) -> None:
+    steps = [{"step": n, "tick_late_ms_p99": p99, "machine_steal_pct": steal} for n, p99, steal in ((25, 2.5, 0.1), (100, 6.2, 3.0))]
+    (tmp_path / "load-steps.json").write_text(
+        json.dumps(
+            {
+                "bench": "load",
+                "command": "hai bench load --participants 25,100 --json",
+                "lines": [*steps, {"ceiling": True}],
+                "result": {"ceiling": True, "participants_within_budget": 25, "breaks_at": 100},
+            }
+        )  # fmt: skip
+    )
+    row = next(line for line in _table().render(tmp_path).splitlines() if "load-steps.json" in line)
+    assert "by step: tick_late_ms_p99 [2.5, 6.2], machine_steal_pct [0.1, 3]" in row
+    # A figure some step lacks (an older run) is left out rather than shown half.
+    assert "late_over_budget_pct_without_steal" not in row
