@@ -222,7 +222,6 @@ async def _receive(runtime: Runtime, s: LiveSession, ws: WebSocket, sync: ClockS
         problem = None
         # The budget first, before the message is even measured or parsed.
         if not bucket.take():
-            s.rate_limited += 1
             problem = "rate limit exceeded"
             if over.refused(recv):
                 log.warning("participant %s: key websocket over its message budget for %.1f s: closed", s.pid, over.seconds)

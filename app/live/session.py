@@ -61,7 +61,6 @@ class LiveSession:
     lateness_ms: Ring = dc_field(default_factory=lambda: Ring(20 * 600))
     missed_ticks: int = 0
     malformed: int = 0
-    rate_limited: int = 0
     states: int = 0  # state messages streamed to the page
     committing: Transition | None = None  # waiting for its operations to commit
     key_tab: str = ""  # the page load that holds the key socket
