@@ -98,6 +98,11 @@ GROUPS_ENV = "HAI_TEST_XDIST_GROUPS"
 DURATIONS_KEY = "hai/durations"
 #: Playwright's default wait in every browser test (its own is 30 s).
 PAGE_WAIT_MS = 120_000
+#: The pages' pixel density in browser tests: software WebGL pays per pixel, and half the
+#: density (a quarter of the pixels, CSS sizes unchanged) took a fifth less CPU over
+#: tests/web/test_participant_browser.py, CPU the servers in the other workers need. The
+#: screenshots for the docs (HAI_SCREENSHOT_DIR) are taken at full density.
+DEVICE_SCALE = 1.0 if os.environ.get("HAI_SCREENSHOT_DIR") else 0.5
 _durations: dict[str, float] = {}
 
 
@@ -247,11 +252,13 @@ def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
         new_context, new_page = b.new_context, b.new_page
 
         def patient_context(**kw: Any) -> Any:
+            kw.setdefault("device_scale_factor", DEVICE_SCALE)
             ctx = new_context(**kw)
             ctx.set_default_timeout(PAGE_WAIT_MS)
             return ctx
 
         def patient_page(**kw: Any) -> Any:
+            kw.setdefault("device_scale_factor", DEVICE_SCALE)
             page = new_page(**kw)
             page.set_default_timeout(PAGE_WAIT_MS)
             return page
