@@ -25,10 +25,11 @@ What it does:
    is the participant's computer's work and is left out. Without ``--views`` the rows go
    to the writer unreported after the server's `drawn_wait`.
 3. After a warm-up the server's timing record is reset and the server's memory is read;
-   the run lasts `--minutes`, during which the machine's CPU counters and the server's
-   /metrics are read once a second (the hypervisor's steal, `app/bench/machine.py`); then the memory is read again, the participants close their
-   pages (the server logs `paused`), the server is stopped cleanly (SIGINT) and the file
-   is checked (lost rows, `PRAGMA integrity_check`, the export).
+   the run lasts `--minutes`, while the machine's CPU counters and the server's /metrics
+   are read once a second (the hypervisor's steal, `app/bench/machine.py`); then the
+   memory is read again, the participants close their pages (the server logs `paused`),
+   the server is stopped cleanly (SIGINT) and the file is checked (lost rows,
+   `PRAGMA integrity_check`, the export).
 
 Lost rows, per participant: the server's own count of the ticks it ran, compared with
 the rows in the SQLite file after the clean stop. After all pages have closed (nothing
