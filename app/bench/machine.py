@@ -92,6 +92,8 @@ def lateness(metrics_text: str, budget_s: float) -> Lateness:
 
 @dataclass(frozen=True)
 class Sample:
+    """The machine's counters and the server's tick counts, read together."""
+
     cpu: CpuTimes
     late: Lateness
 
@@ -127,9 +129,12 @@ def split_by_steal(samples: Sequence[Sample]) -> dict[str, Any]:
 
 
 async def sample_each_second(http: Any, base: str, until: float, budget_s: float) -> list[Sample]:
-    """Once a second until `until`: the machine's CPU counters and the server's tick counts
-    (its /metrics, which a loopback request may read without a token)."""
+    """On every whole second from now until `until` (and at `until`): the machine's CPU
+    counters and the server's tick counts (its /metrics, which a loopback request may read
+    without a token). The times are fixed in advance, so a slow answer does not stretch the
+    seconds that follow it."""
     samples: list[Sample] = []
+    start, k = time.monotonic(), 0
     while True:
         cpu = cpu_times()
         r = await http.get(f"{base}/metrics")
@@ -137,7 +142,8 @@ async def sample_each_second(http: Any, base: str, until: float, budget_s: float
         if cpu is None:
             return []
         samples.append(Sample(cpu, lateness(r.text, budget_s)))
-        left = until - time.monotonic()
-        if left <= 0:
+        now = time.monotonic()
+        if now >= until:
             return samples
-        await asyncio.sleep(min(1.0, left))
+        k += 1
+        await asyncio.sleep(max(0.0, min(start + k, until) - now))
