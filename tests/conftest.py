@@ -98,11 +98,30 @@ GROUPS_ENV = "HAI_TEST_XDIST_GROUPS"
 DURATIONS_KEY = "hai/durations"
 #: Playwright's default wait in every browser test (its own is 30 s).
 PAGE_WAIT_MS = 120_000
-#: The pages' pixel density in browser tests: software WebGL pays per pixel, and half the
-#: density (a quarter of the pixels, CSS sizes unchanged) took a fifth less CPU over
-#: tests/web/test_participant_browser.py, CPU the servers in the other workers need. The
-#: screenshots for the docs (HAI_SCREENSHOT_DIR) are taken at full density.
-DEVICE_SCALE = 1.0 if os.environ.get("HAI_SCREENSHOT_DIR") else 0.5
+#: The browser tests' display: a quarter of the pixel density (CSS sizes unchanged) and a
+#: 20 Hz screen (the tick's rate; a slow laptop's frame rate, which the tests already allow
+#: for). Software WebGL pays per pixel and per frame, and the servers under test in the
+#: other workers need that CPU: over tests/web/test_participant_browser.py and
+#: test_watch_browser.py the machine's busy CPU went from 87 s (half density, every frame)
+#: to 68 s (a quarter) and 49 s (and 20 Hz); over `-m browser -n 2`, from 330 s to 294 s.
+#: The page still draws every frame it is given.
+#: The screenshots for the docs (HAI_SCREENSHOT_DIR) are taken at full density and rate.
+SCREENSHOTS = bool(os.environ.get("HAI_SCREENSHOT_DIR"))
+DEVICE_SCALE = 1.0 if SCREENSHOTS else 0.25
+DISPLAY_20HZ = """(() => {
+  const raf = window.requestAnimationFrame.bind(window), caf = window.cancelAnimationFrame.bind(window);
+  const waiting = new Map();
+  let next = 1, last = -1e9;
+  window.requestAnimationFrame = (cb) => {
+    const id = next++;
+    const frame = (t) => {
+      if (t === last || t - last >= 45) { waiting.delete(id); last = t; cb(t); } else waiting.set(id, raf(frame));
+    };
+    waiting.set(id, raf(frame));
+    return id;
+  };
+  window.cancelAnimationFrame = (id) => { const r = waiting.get(id); if (r !== undefined) { caf(r); waiting.delete(id); } };
+})();"""
 _durations: dict[str, float] = {}
 
 
@@ -254,12 +273,16 @@ def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
         def patient_context(**kw: Any) -> Any:
             kw.setdefault("device_scale_factor", DEVICE_SCALE)
             ctx = new_context(**kw)
+            if not SCREENSHOTS:
+                ctx.add_init_script(DISPLAY_20HZ)
             ctx.set_default_timeout(PAGE_WAIT_MS)
             return ctx
 
         def patient_page(**kw: Any) -> Any:
             kw.setdefault("device_scale_factor", DEVICE_SCALE)
             page = new_page(**kw)
+            if not SCREENSHOTS:
+                page.add_init_script(DISPLAY_20HZ)
             page.set_default_timeout(PAGE_WAIT_MS)
             return page
 
