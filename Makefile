@@ -109,10 +109,10 @@ lint: $(STAMP)
 	$(BIN)/mypy
 
 ## make format: apply ruff's safe fixes and its formatter to the tree (then `make lint` passes ruff);
-## a `# fmt: skip` that holds off at most two lines of the formatter's layout goes first
+## a `# fmt: skip` that holds off at most five lines of the formatter's layout goes first
 format: $(STAMP)
 	$(BIN)/ruff check --fix .
-	$(BIN)/python tests/support/fmt_skips.py --remove 2
+	$(BIN)/python tests/support/fmt_skips.py --remove 5
 	$(BIN)/ruff format .
 
 ## make mutation: mutation testing (mutmut) of model/, the measures, the statistics and the

@@ -72,7 +72,7 @@ def test_a_run_of_several_steps_shows_its_per_step_figures_in_step_order(tmp_pat
                 "lines": [*steps, {"ceiling": True}],
                 "result": {"ceiling": True, "participants_within_budget": 25, "breaks_at": 100},
             }
-        )  # fmt: skip
+        )
     )
     row = next(line for line in _table().render(tmp_path).splitlines() if "load-steps.json" in line)
     assert "by step: tick_late_ms_p99 [2.5, 6.2], machine_steal_pct [0.1, 3]" in row

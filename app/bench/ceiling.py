@@ -113,11 +113,14 @@ def run_steps(counts: list[int], minutes: float, *, json_out: bool, warmup: floa
         file=out,
     )
     for s in steps:
-        print(f"{s['step']:>5} {s['tick_late_ms_p99'] or float('nan'):>12.2f} {s['missed_ticks']:>8} {s['lost_rows']:>5} "
-              f"{s['server_cpu_cores']:>10.3f} {s['cpu_pct_of_core_per_participant']:>8.2f} {s['server_loop_waited_for_cpu_pct']:>9.1f} "
-              f"{fmt_figure(s['machine_steal_pct']):>8} {fmt_figure(s['late_over_budget_pct_without_steal']) + ' / ' + fmt_figure(s['late_over_budget_pct_with_steal']):>24} "
-              f"{s['rss_mb_per_participant']:>7.2f} "
-              f"{s['load_avg_1m']:>6.2f}  {'yes' if s['holds'] else 'no: ' + s['why_not']}", file=out)  # fmt: skip
+        print(
+            f"{s['step']:>5} {s['tick_late_ms_p99'] or float('nan'):>12.2f} {s['missed_ticks']:>8} {s['lost_rows']:>5} "
+            f"{s['server_cpu_cores']:>10.3f} {s['cpu_pct_of_core_per_participant']:>8.2f} {s['server_loop_waited_for_cpu_pct']:>9.1f} "
+            f"{fmt_figure(s['machine_steal_pct']):>8} {fmt_figure(s['late_over_budget_pct_without_steal']) + ' / ' + fmt_figure(s['late_over_budget_pct_with_steal']):>24} "
+            f"{s['rss_mb_per_participant']:>7.2f} "
+            f"{s['load_avg_1m']:>6.2f}  {'yes' if s['holds'] else 'no: ' + s['why_not']}",
+            file=out,
+        )
     print(
         f"ceiling: {ceiling['participants_within_budget']} participants within p99 <= {BUDGET_P99_MS:g} ms"
         + (f"; breaks at {broke['step']} ({broke['why_not']})" if broke else "; did not break in these steps")

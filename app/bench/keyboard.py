@@ -70,8 +70,13 @@ def run_keyboard_trial(minutes: float = 3.0, seed: int = 1, methods: tuple[str, 
         srv.close()
     logged_method = str(((config.get("robot") or {}).get("estimator") or {}).get("method", "?"))
     rows = samples[(samples["phase"] == "trial") & samples["est_a"].notna()]
-    out: dict[str, Any] = {"minutes_driven": minutes, "seconds": round(time.perf_counter() - t0, 1), "logged_method": logged_method,
-                           "logged": stability(rows), "rerun": {}}  # fmt: skip
+    out: dict[str, Any] = {
+        "minutes_driven": minutes,
+        "seconds": round(time.perf_counter() - t0, 1),
+        "logged_method": logged_method,
+        "logged": stability(rows),
+        "rerun": {},
+    }
     robot = dict(config.get("robot") or {})
     for method in methods:
         cfg = {**config, "robot": {**robot, "estimator": estimator_options(method)["estimator"].model_dump(mode="json")}}

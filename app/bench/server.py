@@ -408,7 +408,10 @@ def _print_table(rows: list[dict[str, Any]], br: dict[str, Any], prio: str, quie
             )
         for label, d in (("direct", br.get("drawn_vs_logged")), ("delayed", br.get("drawn_vs_logged_delayed"))):
             if d and d.get("reported"):
-                print(f"drawn vs logged ({label}): {d['reported']} of {d['rows']} rows reported; away from key changes p99 "
-                      f"{d['other_cm_p99']} cm, {d['other_deg_p99']} deg ({d['other_over_1cm_or_1deg']} over 1 cm or 1 deg); "
-                      f"{d['near_change']} rows within a one-way delay of a change, {d['near_over_bound']} over what that delay walks "
-                      f"+ 1 cm (or turns + 1 deg); {d['stalled']} at a stalled frame, apart", file=out)  # fmt: skip
+                print(
+                    f"drawn vs logged ({label}): {d['reported']} of {d['rows']} rows reported; away from key changes p99 "
+                    f"{d['other_cm_p99']} cm, {d['other_deg_p99']} deg ({d['other_over_1cm_or_1deg']} over 1 cm or 1 deg); "
+                    f"{d['near_change']} rows within a one-way delay of a change, {d['near_over_bound']} over what that delay walks "
+                    f"+ 1 cm (or turns + 1 deg); {d['stalled']} at a stalled frame, apart",
+                    file=out,
+                )

@@ -86,8 +86,13 @@ def serve(
     from app.web.netguard import GuardedHttpProtocol, configure
     from app.web.wsguard import GuardedWebSocketProtocol, configure_ws
 
-    configure(settings.max_connections, settings.connections_per_address, settings.trusted_proxies,
-              settings.header_timeout_s, settings.body_timeout_s)  # fmt: skip
+    configure(
+        settings.max_connections,
+        settings.connections_per_address,
+        settings.trusted_proxies,
+        settings.header_timeout_s,
+        settings.body_timeout_s,
+    )
     configure_ws(
         settings.ws_frames_per_s, settings.ws_frame_burst, settings.ws_bytes_per_s, settings.ws_byte_burst, settings.ws_frame_close_after_s
     )

@@ -220,8 +220,12 @@ def sweep_power_cmd(
         out.write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")
     if not as_json:
         for name, r in result.items():
-            typer.echo(f"{name} ({r['seeds']} seeds): " + ", ".join(f"{h} {r[h]['power']:.2f} [{r[h]['low']:.2f}, {r[h]['high']:.2f}]"
-                                                                     for h in ("h1_anova", "h1_tukey", "h2", "h3")))  # fmt: skip
+            typer.echo(
+                f"{name} ({r['seeds']} seeds): "
+                + ", ".join(
+                    f"{h} {r[h]['power']:.2f} [{r[h]['low']:.2f}, {r[h]['high']:.2f}]" for h in ("h1_anova", "h1_tukey", "h2", "h3")
+                )
+            )
     typer.echo(json.dumps(result) if as_json else "")
 
 

@@ -90,8 +90,13 @@ def screen_message(flow: ParticipantFlow, override: str | None = None) -> dict[s
             )
             left = s.preflight_attempts - flow.preflight_tries
             lines = [t("preflight.retry", lang, reasons=why, left=left)] + lines[1:2]
-        msg.update(title=t("preflight.title", lang), button=t("button.preflight", lang), lines=lines,
-                   measuring=t("preflight.measuring", lang), use_keyboard=t("preflight.use_keyboard", lang))  # fmt: skip
+        msg.update(
+            title=t("preflight.title", lang),
+            button=t("button.preflight", lang),
+            lines=lines,
+            measuring=t("preflight.measuring", lang),
+            use_keyboard=t("preflight.use_keyboard", lang),
+        )
     elif screen == SessionStatus.QUESTIONNAIRE:
         msg.update(title=t("questionnaire.title", lang), lines=[t("questionnaire.1", lang)], url=f"/p/{token}/questionnaire/{st.trial}")
     elif screen in (SessionStatus.END, SessionStatus.CONSENT):

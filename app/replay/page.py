@@ -51,16 +51,24 @@ def _data_block(trace: Trace) -> str:
 
 
 def render(
-    trace: Trace, *, offline: bool, static_url: str = "/static",
-    viser_frames: tuple[str, str] | None = None, viser_docs: tuple[str, str] | None = None,
-) -> str:  # fmt: skip
+    trace: Trace,
+    *,
+    offline: bool,
+    static_url: str = "/static",
+    viser_frames: tuple[str, str] | None = None,
+    viser_docs: tuple[str, str] | None = None,
+) -> str:
     """The page. The 3D views, first person and top-down: `viser_frames` (served), the URLs of
     the players; `viser_docs` (offline), the players themselves (`recording.record_html`)."""
     title = f"Replay {trace.participant_id} trial {trace.trial}"
     body = _HEAD.format(
-        pid=html.escape(trace.participant_id), trial=trace.trial, condition=html.escape(trace.condition),
-        status=html.escape(trace.status or "status unknown"), rows=len(trace.t), seconds=len(trace.t) * 0.05,
-    )  # fmt: skip
+        pid=html.escape(trace.participant_id),
+        trial=trace.trial,
+        condition=html.escape(trace.condition),
+        status=html.escape(trace.status or "status unknown"),
+        rows=len(trace.t),
+        seconds=len(trace.t) * 0.05,
+    )
     timeline = _TIMELINE.format(last=len(trace.t) - 1)
     if viser_frames is not None:
         frames: tuple[str, ...] | None = tuple(f'src="{html.escape(u, quote=True)}"' for u in viser_frames)

@@ -115,9 +115,14 @@ class _Avatar:
         )
         sc.add_box("/hai/participant/nose", color=(15, 15, 15), dimensions=(0.14, 0.1, 0.1), position=(AVATAR_RADIUS, 0, EYE_HEIGHT))
         self.view = sc.add_camera_frustum(
-            "/hai/participant_view", fov=horizontal_to_vertical_fov(H_FOV, ASPECT[0] / ASPECT[1]), aspect=ASPECT[0] / ASPECT[1],
-            scale=0.6, color=AVATAR, thickness=2.0, thickness_units="screen",
-        )  # fmt: skip
+            "/hai/participant_view",
+            fov=horizontal_to_vertical_fov(H_FOV, ASPECT[0] / ASPECT[1]),
+            aspect=ASPECT[0] / ASPECT[1],
+            scale=0.6,
+            color=AVATAR,
+            thickness=2.0,
+            thickness_units="screen",
+        )
 
     def move(self, x: float, y: float, yaw: float, face_yaw: float) -> None:
         self.body.position = (x, y, 0.0)

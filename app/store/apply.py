@@ -54,9 +54,14 @@ def apply(conn: Connection, op: StoreOp) -> bool:
         return _phase_update(conn, op.participant_id, op.step, "resumes = resumes + 1", "status = 'running'")
     if isinstance(op, ops.EndPhase):
         ended = _phase_update(
-            conn, op.participant_id, op.step, "status = :s, ended_at = :t", "status IN ('pending', 'running')",
-            s=str(op.status), t=op.when,
-        )  # fmt: skip
+            conn,
+            op.participant_id,
+            op.step,
+            "status = :s, ended_at = :t",
+            "status IN ('pending', 'running')",
+            s=str(op.status),
+            t=op.when,
+        )
         moved = _advance(conn, op.participant_id, op.step.key, op.next_step.key, op.when)
         return ended and moved
     if isinstance(op, ops.Advance):

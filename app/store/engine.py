@@ -38,9 +38,12 @@ def make_engine(url: str, *, immediate: bool, busy_timeout_s: float = 10.0) -> E
     if dialect_of(url) == "postgresql":
         # pre_ping: a server restart of PostgreSQL costs one failed checkout, not a failed commit.
         return create_engine(
-            url, pool_pre_ping=True, pool_size=4, max_overflow=8,
+            url,
+            pool_pre_ping=True,
+            pool_size=4,
+            max_overflow=8,
             connect_args={"connect_timeout": 10, "application_name": "hai"},
-        )  # fmt: skip
+        )
     engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": busy_timeout_s})
 
     @event.listens_for(engine, "connect")

@@ -252,11 +252,16 @@ def _telemetry(m: dict[str, Any]) -> dict[str, Any]:
         return float(v) if isinstance(v, (int, float)) else np.nan
 
     return {
-        "fps_p5": num("fps_p5"), "fps_p50": num("fps_p50"), "webgl_renderer": str(m.get("webgl_renderer", "")),
-        "user_agent": str(m.get("user_agent", "")), "device_pixel_ratio": num("device_pixel_ratio"),
-        "window_width": int(m.get("window_width", 0) or 0), "window_height": int(m.get("window_height", 0) or 0),
-        "pointer_lock_share": num("pointer_lock_share"), "focus_share": num("focus_share"),
-    }  # fmt: skip
+        "fps_p5": num("fps_p5"),
+        "fps_p50": num("fps_p50"),
+        "webgl_renderer": str(m.get("webgl_renderer", "")),
+        "user_agent": str(m.get("user_agent", "")),
+        "device_pixel_ratio": num("device_pixel_ratio"),
+        "window_width": int(m.get("window_width", 0) or 0),
+        "window_height": int(m.get("window_height", 0) or 0),
+        "pointer_lock_share": num("pointer_lock_share"),
+        "focus_share": num("focus_share"),
+    }
 
 
 def _iso(t: float | None) -> str:

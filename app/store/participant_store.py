@@ -95,9 +95,14 @@ class ParticipantStore:
         now = time.time()
         seed = data.seed if data.seed is not None else secrets.randbits(63)
         plan = make_plan(
-            seed, conditions, skip_familiarization=data.skip_familiarization, skip_practice=data.skip_practice,
-            settings=self.settings, consent=study.consent, preflight=study.preflight,
-        )  # fmt: skip
+            seed,
+            conditions,
+            skip_familiarization=data.skip_familiarization,
+            skip_practice=data.skip_practice,
+            settings=self.settings,
+            consent=study.consent,
+            preflight=study.preflight,
+        )
         conn.execute(
             participants.insert().values(
                 id=data.id,
@@ -231,8 +236,11 @@ class ParticipantStore:
                 conn.execute(t.delete().where(t.c.participant_id == participant_id))
             conn.execute(leases.delete().where(leases.c.participant_id == participant_id))
             if n:
-                insert_ignore(conn, "withdrawals", {"participant_id": participant_id, "study_id": study or DEFAULT_STUDY,
-                                                    "withdrawn_at": time.time(), "withdrawn_by": by})  # fmt: skip
+                insert_ignore(
+                    conn,
+                    "withdrawals",
+                    {"participant_id": participant_id, "study_id": study or DEFAULT_STUDY, "withdrawn_at": time.time(), "withdrawn_by": by},
+                )
         return n > 0
 
     def sample_count(self, participant_id: str | None = None) -> int:

@@ -186,9 +186,14 @@ class Store:
         return self.studies.by_token(token)
 
     def arrive(
-        self, study: StudyRecord, ids: dict[str, str], lang: str | None = None, *, browser_hash: str | None = None,
+        self,
+        study: StudyRecord,
+        ids: dict[str, str],
+        lang: str | None = None,
+        *,
+        browser_hash: str | None = None,
         preview: bool = False,
-    ) -> Arrival:  # fmt: skip
+    ) -> Arrival:
         """An arrival on the study link (`StudyStore.arrive`)."""
         return self.studies.arrive(study, ids, lang, browser_hash=browser_hash, preview=preview)
 
@@ -297,9 +302,14 @@ class Store:
         }
 
     def export(
-        self, out_dir: str | Path, *, overwrite: bool = False, format: str = "csv", spreadsheet_safe: bool = False,
+        self,
+        out_dir: str | Path,
+        *,
+        overwrite: bool = False,
+        format: str = "csv",
+        spreadsheet_safe: bool = False,
         pseudonymise: bool = False,
-    ) -> Path:  # fmt: skip
+    ) -> Path:
         meta = {**self.meta(), "pseudonymised": pseudonymise}
         return export.write(
             self.frames(pseudonymise=pseudonymise), meta, out_dir, overwrite=overwrite, format=format, spreadsheet_safe=spreadsheet_safe

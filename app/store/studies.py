@@ -61,8 +61,11 @@ def insert_study(conn: Connection, cfg: StudyConfig, now: float) -> StudyRecord:
     # Names differ in more than case, as participant IDs do: WEB-1 and web-1 are one study in a lab's notes.
     same = conn.execute(select(studies.c.id).where(func.lower(studies.c.id) == cfg.name.lower())).scalar()
     if same is not None:
-        raise ValueError(f"study {cfg.name!r} already exists" if same == cfg.name else
-                         f"study {same!r} already exists; names that differ only in case are not allowed")  # fmt: skip
+        raise ValueError(
+            f"study {cfg.name!r} already exists"
+            if same == cfg.name
+            else f"study {same!r} already exists; names that differ only in case are not allowed"
+        )
     if cfg.name != DEFAULT_STUDY:  # the default study's participants have no codes: they are in the lab
         cfg = cfg.model_copy(
             update={
@@ -189,11 +192,17 @@ def claim_row(conn: Connection, pid: str, now: float) -> bool:
         claimed = _row_counts(conn, study, bool(r.pilot), claimed_only=True)
         row = min(rows, key=lambda x: (claimed.get(x, 0), x))
         conds = study.config.rotation[row]
-        conn.execute(participants.update().where(participants.c.id == pid).values(
-            rotation_index=row, conditions=json.dumps([c.model_dump() for c in conds])))  # fmt: skip
+        conn.execute(
+            participants.update()
+            .where(participants.c.id == pid)
+            .values(rotation_index=row, conditions=json.dumps([c.model_dump() for c in conds]))
+        )
         for i, c in enumerate(conds, 1):
-            conn.execute(phases.update().where(phases.c.participant_id == pid, phases.c.phase == "trial", phases.c.trial == i)
-                         .values(condition=c.model_dump_json()))  # fmt: skip
+            conn.execute(
+                phases.update()
+                .where(phases.c.participant_id == pid, phases.c.phase == "trial", phases.c.trial == i)
+                .values(condition=c.model_dump_json())
+            )
     conn.execute(participants.update().where(participants.c.id == pid).values(row_claimed_at=now))
     return True
 
@@ -210,10 +219,13 @@ def _names_a_person() -> Any:
 def active_previews(conn: Connection, study_id: str) -> int:
     """Participants of the study without a platform ID still under way (previews)."""
     has_id = _names_a_person()
-    return int(conn.execute(
-        select(func.count()).select_from(participants)
-        .where(participants.c.study_id == study_id, participants.c.lifecycle.in_(_ACTIVE), ~has_id)
-    ).scalar_one())  # fmt: skip
+    return int(
+        conn.execute(
+            select(func.count())
+            .select_from(participants)
+            .where(participants.c.study_id == study_id, participants.c.lifecycle.in_(_ACTIVE), ~has_id)
+        ).scalar_one()
+    )
 
 
 def save_study(conn: Connection, study_id: str, cfg: StudyConfig, diff: Mapping[str, tuple[object, object]], now: float, by: str) -> None:

@@ -53,9 +53,14 @@ class StudyStore:
         return found[0] if found else None
 
     def arrive(
-        self, study: StudyRecord, ids: dict[str, str], lang: str | None = None, *, browser_hash: str | None = None,
+        self,
+        study: StudyRecord,
+        ids: dict[str, str],
+        lang: str | None = None,
+        *,
+        browser_hash: str | None = None,
         preview: bool = False,
-    ) -> Arrival:  # fmt: skip
+    ) -> Arrival:
         """An arrival on the study link: the participant a platform ID already names (with any
         new ID they bring, e.g. a new SESSION_ID, kept), or a new one with the next row of the
         rotation (`studies.StudyFull` when every row has its quota, `studies.StudyNotOpen` when
@@ -77,9 +82,13 @@ class StudyStore:
             if preview and st.active_previews(conn, study.id) >= self.settings.preview_cap:
                 raise st.TooManyPreviews(study.id)
             pid = st.new_participant_id(conn)
-            data = ParticipantCreate(id=pid, skip_familiarization=cfg.skip_familiarization, skip_practice=cfg.skip_practice,
-                                     external_id=ids.get("PROLIFIC_PID") or ids.get("external_id"),
-                                     note="preview of the study link" if preview else "")  # fmt: skip
+            data = ParticipantCreate(
+                id=pid,
+                skip_familiarization=cfg.skip_familiarization,
+                skip_practice=cfg.skip_practice,
+                external_id=ids.get("PROLIFIC_PID") or ids.get("external_id"),
+                note="preview of the study link" if preview else "",
+            )
             if study.id == DEFAULT_STUDY:  # the lab's participants: the same rotation counter as `hai participant add`
                 row = st.next_counter_row(conn, pilot)
                 conditions = rotation_conditions(row)

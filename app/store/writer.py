@@ -216,8 +216,12 @@ class SampleWriter:
                 if r[0] not in keep:
                     lost[r[0]] = lost.get(r[0], 0) + 1
             for pid, n in lost.items():
-                log.error("participant %s: %d sample rows not written: another server holds their lease "
-                          "(this one stalled past it; that server continues from the last committed row)", pid, n)  # fmt: skip
+                log.error(
+                    "participant %s: %d sample rows not written: another server holds their lease "
+                    "(this one stalled past it; that server continues from the last committed row)",
+                    pid,
+                    n,
+                )
             rows = [r for r in rows if r[0] in keep] if lost else rows
         if rows:
             conn.exec_driver_sql(self._insert_sample, rows[0] if len(rows) == 1 else rows)
@@ -252,8 +256,12 @@ class SampleWriter:
             self.fatal = not is_transient(e)
             self.last_error = str(getattr(e, "orig", None) or e).splitlines()[0][:200]
             if first or self.errors % 20 == 0:
-                log.error("storage: commit of %d sample rows and %d operations failed (%s); kept in memory, retrying",
-                          len(rows), len(queued), self.last_error)  # fmt: skip
+                log.error(
+                    "storage: commit of %d sample rows and %d operations failed (%s); kept in memory, retrying",
+                    len(rows),
+                    len(queued),
+                    self.last_error,
+                )
             return False
         finally:
             self._commit_started = None

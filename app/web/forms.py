@@ -233,8 +233,11 @@ def participant_from_form(form: Mapping[str, str]) -> ParticipantCreate:
     rows: list[int] = []  # form row number of each entry of data["conditions"]
     filled = [row for row in range(1, MAX_TRIALS + 1) if form.get(f"cond{row}_kind", "").strip()]
     if assignment == "rotation" and filled:
-        errs.add("assignment", f"the balanced rotation is chosen but trial {filled[0]} is set by hand: "
-                               "choose 'Set by hand' to use those rows, or set them to '— none —'")  # fmt: skip
+        errs.add(
+            "assignment",
+            f"the balanced rotation is chosen but trial {filled[0]} is set by hand: "
+            "choose 'Set by hand' to use those rows, or set them to '— none —'",
+        )
     if assignment == "manual" and filled and filled != list(range(1, len(filled) + 1)):
         gap = next(r for r in range(1, MAX_TRIALS + 1) if r not in filled)
         errs.add(f"cond{gap}_kind", f"trial {gap} is empty but trial {max(filled)} is set: fill the trials in order from trial 1")

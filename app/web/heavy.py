@@ -103,8 +103,12 @@ class Jobs:
 
     def _executor(self) -> ProcessPoolExecutor:
         if self._pool is None:
-            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                             initializer=_lower_priority, max_tasks_per_child=1)  # fmt: skip
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.workers,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_lower_priority,
+                max_tasks_per_child=1,
+            )
         return self._pool
 
     def state(self) -> dict[str, Any]:

@@ -81,7 +81,11 @@ class RuntimeCollector(Collector):
         yield storage
 
         leases = rt.leases
-        yield GaugeMetricFamily("hai_leases_valid", "1 while this process may log for the participants it holds (its leases renewed in time).", value=1.0 if leases.valid() else 0.0)  # fmt: skip
+        yield GaugeMetricFamily(
+            "hai_leases_valid",
+            "1 while this process may log for the participants it holds (its leases renewed in time).",
+            value=1.0 if leases.valid() else 0.0,
+        )
         yield _counter("hai_lease_handovers", "Participants this process let go to another server or tab.", leases.handovers)
         yield _counter("hai_lease_takeovers", "Participants this process took over from another server.", leases.takeovers)
 
@@ -110,7 +114,11 @@ async def metrics(request: Request) -> Response:
             await require_admin(request)
         except NotAdmin:
             # A scraper is no browser: a 401 it can report, never the log-in page.
-            return Response("the experimenter's token is needed (Authorization: Bearer ...)\n", status_code=401,
-                            media_type="text/plain", headers={"WWW-Authenticate": "Bearer"})  # fmt: skip
+            return Response(
+                "the experimenter's token is needed (Authorization: Bearer ...)\n",
+                status_code=401,
+                media_type="text/plain",
+                headers={"WWW-Authenticate": "Bearer"},
+            )
     body = generate_latest(request.app.state.metrics_registry)
     return Response(body, media_type=CONTENT_TYPE_LATEST)

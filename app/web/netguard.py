@@ -140,8 +140,13 @@ class Gate:
                 self._per.pop(source, None)
 
     def stats(self) -> dict[str, Any]:
-        return {"connections": self.total, "max_connections": self.max_total, "per_address": self.per_address,
-                "sources": len(self._per), "refused": dict(self.refused)}  # fmt: skip
+        return {
+            "connections": self.total,
+            "max_connections": self.max_total,
+            "per_address": self.per_address,
+            "sources": len(self._per),
+            "refused": dict(self.refused),
+        }
 
 
 #: The process's gate, configured by `configure` before the server starts.
@@ -190,9 +195,13 @@ class _AcceptFailures(logging.Filter):
 
 def _refusal(status: int, text: str, retry_after: int | None) -> bytes:
     body = text.encode()
-    head = [f"HTTP/1.1 {status} {'Service Unavailable' if status == 503 else 'Request Timeout'}",
-            "content-type: text/plain; charset=utf-8", f"content-length: {len(body)}", "connection: close",
-            "cache-control: no-store"]  # fmt: skip
+    head = [
+        f"HTTP/1.1 {status} {'Service Unavailable' if status == 503 else 'Request Timeout'}",
+        "content-type: text/plain; charset=utf-8",
+        f"content-length: {len(body)}",
+        "connection: close",
+        "cache-control: no-store",
+    ]
     if retry_after is not None:
         head.append(f"retry-after: {retry_after}")
     return ("\r\n".join(head) + "\r\n\r\n").encode() + body

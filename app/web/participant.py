@@ -49,11 +49,16 @@ def _not_found(request: Request | None = None) -> Response:
 @router.get("/", include_in_schema=False)
 async def home(request: Request) -> Response:
     """What someone sees at the bare address: where participants and experimenters go."""
-    return templates.TemplateResponse(request, "participant_message.html", {
-        "title": "Human-robot interaction study",
-        "lines": ["If you take part in the study, please open the personal link you were given."],
-        "link": "/admin", "link_text": "Experimenter page",
-    })  # fmt: skip
+    return templates.TemplateResponse(
+        request,
+        "participant_message.html",
+        {
+            "title": "Human-robot interaction study",
+            "lines": ["If you take part in the study, please open the personal link you were given."],
+            "link": "/admin",
+            "link_text": "Experimenter page",
+        },
+    )
 
 
 @router.get("/favicon.ico", include_in_schema=False)

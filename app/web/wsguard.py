@@ -220,8 +220,13 @@ class GuardedWebSocketProtocol(WebSocketsSansIOProtocol):
     def _close_flood(self) -> None:
         WsLimits.closed_floods += 1
         self.gate.refused["ws_flood"] = self.gate.refused.get("ws_flood", 0) + 1
-        refusals("ws-flood", "websocket closed: over its frame budget (%.0f frames/s, %.0f KiB/s) for %.1f s",
-                 WsLimits.frames_per_s, WsLimits.bytes_per_s / 1024, WsLimits.close_after_s)  # fmt: skip
+        refusals(
+            "ws-flood",
+            "websocket closed: over its frame budget (%.0f frames/s, %.0f KiB/s) for %.1f s",
+            WsLimits.frames_per_s,
+            WsLimits.bytes_per_s / 1024,
+            WsLimits.close_after_s,
+        )
         self._pending.clear()
         if not self.close_sent:
             self.conn.fail(1008, "too many frames")

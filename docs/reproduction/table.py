@@ -34,9 +34,13 @@ def _spread(s: pd.Series, digits: int) -> str:
 
 
 def _findings(d: pd.DataFrame) -> dict[str, int]:
-    out = {"H1: psi=0.001 has the highest a_void": 0, "H1: Tukey puts psi=0.001 above each other condition": 0,
-           "graded, 0.001 > 0.005 > 0.01 > RW": 0, "H2: P(mu1 > 0) >= 0.95 for psi=0.001": 0,
-           "H3: RW has the largest movement": 0}  # fmt: skip
+    out = {
+        "H1: psi=0.001 has the highest a_void": 0,
+        "H1: Tukey puts psi=0.001 above each other condition": 0,
+        "graded, 0.001 > 0.005 > 0.01 > RW": 0,
+        "H2: P(mu1 > 0) >= 0.95 for psi=0.001": 0,
+        "H3: RW has the largest movement": 0,
+    }
     for _, g in d.groupby("seed"):
         by = g.set_index("condition")
         m = by["avoid_mean"]
@@ -62,8 +66,11 @@ def tables(sweeps: dict[str, Path] = SWEEPS) -> str:
         label, values = PAPER[name]
         lines.append(f"| {label} | " + " | ".join(values) + " |")
     counts = {k: (_findings(d), d.seed.nunique()) for k, d in data.items()}
-    lines += ["", "| finding | " + " | ".join(f"{k}: seeds of {n} [95 %]" for k, (_, n) in counts.items()) + " |",
-              "|---|" + "---|" * len(counts)]  # fmt: skip
+    lines += [
+        "",
+        "| finding | " + " | ".join(f"{k}: seeds of {n} [95 %]" for k, (_, n) in counts.items()) + " |",
+        "|---|" + "---|" * len(counts),
+    ]
     for key in next(iter(counts.values()))[0]:
         cells = []
         for hits, n in counts.values():

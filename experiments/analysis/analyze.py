@@ -166,13 +166,17 @@ def run_analysis(
     samples_trial = exp.samples[exp.samples["phase"] == "trial"]
     pngs = {
         "trajectories": figures.to_png(figures.trajectories(samples_trial, tasks, order)),
-        "avoid": figures.to_png(figures.per_condition(trials, "a_void", order, "a_void (per-trial mean)", report.PAPER["avoid"]["by_condition"])),
+        "avoid": figures.to_png(
+            figures.per_condition(trials, "a_void", order, "a_void (per-trial mean)", report.PAPER["avoid"]["by_condition"])
+        ),
         "movement": figures.to_png(
-            figures.per_condition(trials, "movement", order, "movement to the object [m] (per-trial mean)", report.PAPER["movement"]["by_condition"])
+            figures.per_condition(
+                trials, "movement", order, "movement to the object [m] (per-trial mean)", report.PAPER["movement"]["by_condition"]
+            )
         ),
         "avoid_index": figures.to_png(figures.avoid_vs_index(pole, fit.curves, order)),
         "posterior": figures.to_png(figures.posterior_intervals(fit.summary, order)),
-    }  # fmt: skip
+    }
     t_fig = time.perf_counter()
 
     results: dict[str, Any] = {

@@ -73,9 +73,12 @@ def _fixed(
         se = math.sqrt(cov[i, i])
         z = beta[i] / se if se > 0 else math.nan
         coefs[label[n]] = {
-            "estimate": float(beta[i]), "se": _num(se), "p": _num(2 * t.sf(abs(z))),
-            "ci_low": _num(beta[i] - tq * se), "ci_high": _num(beta[i] + tq * se),
-        }  # fmt: skip
+            "estimate": float(beta[i]),
+            "se": _num(se),
+            "p": _num(2 * t.sf(abs(z))),
+            "ci_low": _num(beta[i] - tq * se),
+            "ci_high": _num(beta[i] + tq * se),
+        }
     # A condition's mean minus the reference's is its coefficient (0 for the reference).
     index = {label[n]: i for i, n in enumerate(names) if n != "Intercept"}
 
@@ -181,9 +184,14 @@ def per_task_nested(per_task: pd.DataFrame, order: Sequence[str], measure: str =
     base["levels"]["participant_id"]["variance"] = _num(fit.cov_re.iloc[0, 0])
     base["levels"]["participant_id:trial"]["variance"] = _num(fit.vcomp[0])
     return base | {
-        "coefficients": coefs, "pairs": pairs, "omnibus": omnibus, "residual_variance": _num(fit.scale),
-        "converged": bool(fit.converged), "method": "REML", "warnings": caught,
-    }  # fmt: skip
+        "coefficients": coefs,
+        "pairs": pairs,
+        "omnibus": omnibus,
+        "residual_variance": _num(fit.scale),
+        "converged": bool(fit.converged),
+        "method": "REML",
+        "warnings": caught,
+    }
 
 
 def disagreements(paper: dict[str, Any], repeated: dict[str, Any], alpha: float = 0.05) -> list[str]:

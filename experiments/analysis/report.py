@@ -108,10 +108,13 @@ def _measure_section(title: str, res: Mapping[str, Any], paper: Mapping[str, Any
         out.append(
             _table(
                 ["a", "b", "diff", "95 % CI", "p adj."],
-                [[html.escape(t["a"]), html.escape(t["b"]), _f(t["diff"]), f"[{_f(t['ci_low'])}, {_f(t['ci_high'])}]", _p(t["p_adj"])] for t in res["tukey"]],
+                [
+                    [html.escape(t["a"]), html.escape(t["b"]), _f(t["diff"]), f"[{_f(t['ci_low'])}, {_f(t['ci_high'])}]", _p(t["p_adj"])]
+                    for t in res["tukey"]
+                ],
                 left=2,
             )
-        )  # fmt: skip
+        )
     return "\n".join(out)
 
 
@@ -124,9 +127,12 @@ def _mixed_block(mx: Mapping[str, Any]) -> list[str]:
         parts.append(
             _table(
                 ["term", "estimate", "SE", "95 % CI", "p"],
-                [[html.escape(k), _f(c["estimate"], 4), _f(c["se"], 4), f"[{_f(c['ci_low'], 4)}, {_f(c['ci_high'], 4)}]", _p(c["p"])] for k, c in mx["coefficients"].items()],
+                [
+                    [html.escape(k), _f(c["estimate"], 4), _f(c["se"], 4), f"[{_f(c['ci_low'], 4)}, {_f(c['ci_high'], 4)}]", _p(c["p"])]
+                    for k, c in mx["coefficients"].items()
+                ],
             )
-        )  # fmt: skip
+        )
         parts.append(
             f"<p class='note'>participant variance {_f(mx['group_variance'], 5)}, residual variance {_f(mx['residual_variance'], 5)}.</p>"
         )
@@ -212,9 +218,14 @@ def _items_block(items: Mapping[str, Any], conditions: list[str]) -> str:
             + cells
             + [f"{_f(a['F'], 2)} ({a['df_between']}, {a['df_within']})", _p(a["p"]), _f(a["cohens_f"], 2)]
         )
-    return "<h3>Items by condition</h3>" + _table(["item"] + [html.escape(c) for c in conditions] + ["F (df)", "p", "Cohen's f"], rows) + (
-        "<p class='note'>Mean (SD), n per condition; one-way ANOVA over trials as for a_void (Tukey HSD and the mixed model "
-        "with a random intercept per participant are in results.json, <code>questionnaire.items</code>).</p>")  # fmt: skip
+    return (
+        "<h3>Items by condition</h3>"
+        + _table(["item"] + [html.escape(c) for c in conditions] + ["F (df)", "p", "Cohen's f"], rows)
+        + (
+            "<p class='note'>Mean (SD), n per condition; one-way ANOVA over trials as for a_void (Tukey HSD and the mixed model "
+            "with a random intercept per participant are in results.json, <code>questionnaire.items</code>).</p>"
+        )
+    )
 
 
 def _provenance_section(pv: Mapping[str, Any]) -> str:
@@ -226,14 +237,20 @@ def _provenance_section(pv: Mapping[str, Any]) -> str:
 
 
 def _model_block(title: str, mx: Mapping[str, Any]) -> list[str]:
-    out = [f"<h3>{html.escape(title)}</h3>", f"<p class='note'><code>{html.escape(mx['formula'])}</code>, REML (statsmodels), reference "
-           f"{html.escape(str(mx.get('reference')))}; {mx['n_obs']} {mx['unit']}s; converged: {_f(mx.get('converged'))}.</p>"]  # fmt: skip
+    out = [
+        f"<h3>{html.escape(title)}</h3>",
+        f"<p class='note'><code>{html.escape(mx['formula'])}</code>, REML (statsmodels), reference "
+        f"{html.escape(str(mx.get('reference')))}; {mx['n_obs']} {mx['unit']}s; converged: {_f(mx.get('converged'))}.</p>",
+    ]
     if mx.get("error"):
         return out + [f"<p class='note'>Not fitted: {html.escape(mx['error'])}</p>"]
     if "levels" in mx:
         lv = mx["levels"]
-        out.append("<p class='note'>" + "; ".join(f"{html.escape(k)}: {v['n']} groups, variance {_f(v.get('variance'), 5)}" for k, v in lv.items())
-                   + f"; residual variance {_f(mx['residual_variance'], 5)}.</p>")  # fmt: skip
+        out.append(
+            "<p class='note'>"
+            + "; ".join(f"{html.escape(k)}: {v['n']} groups, variance {_f(v.get('variance'), 5)}" for k, v in lv.items())
+            + f"; residual variance {_f(mx['residual_variance'], 5)}.</p>"
+        )
     else:
         out.append(
             f"<p class='note'>{mx['n_groups']} participants; participant variance {_f(mx['participant_variance'], 5)}, residual "
@@ -261,9 +278,12 @@ def _repeated_section(rm: Mapping[str, Any]) -> str:
     ]
     dis = rm.get("disagreements", [])
     if dis:
-        out.append("<div class='warnbox'><strong>Where the paper's analysis and the repeated-measures models disagree (at 0.05; "
-                   "for the Bayesian model, P(μ1 &gt; 0) on either side of 0.95):</strong><ul>"
-                   + "".join(f"<li>{html.escape(d)}</li>" for d in dis) + "</ul></div>")  # fmt: skip
+        out.append(
+            "<div class='warnbox'><strong>Where the paper's analysis and the repeated-measures models disagree (at 0.05; "
+            "for the Bayesian model, P(μ1 &gt; 0) on either side of 0.95):</strong><ul>"
+            + "".join(f"<li>{html.escape(d)}</li>" for d in dis)
+            + "</ul></div>"
+        )
     else:
         out.append(
             "<p class='ok'>The paper's analysis and the repeated-measures models reach the same conclusions at 0.05 "
@@ -347,11 +367,16 @@ def render(results: Mapping[str, Any], figures: Mapping[str, bytes]) -> str:
                 html.escape(cond),
                 f"{100 * s['p_mu1_positive']:.1f} %",
                 f'<span class="paper">{100 * pp:.1f} %</span>' if pp is not None else "",
-                _f(s["mu1_mean"], 4), f"[{_f(s['mu1_q10'], 4)}, {_f(s['mu1_q90'], 4)}]", f"[{_f(s['mu1_q025'], 4)}, {_f(s['mu1_q975'], 4)}]",
-                _f(s["mu0_mean"]), f"[{_f(s['mu0_q10'])}, {_f(s['mu0_q90'])}]", f"[{_f(s['mu0_q025'])}, {_f(s['mu0_q975'])}]",
-                _f(s["rhat_max"]), _f(s["ess_min"], 0),
+                _f(s["mu1_mean"], 4),
+                f"[{_f(s['mu1_q10'], 4)}, {_f(s['mu1_q90'], 4)}]",
+                f"[{_f(s['mu1_q025'], 4)}, {_f(s['mu1_q975'], 4)}]",
+                _f(s["mu0_mean"]),
+                f"[{_f(s['mu0_q10'])}, {_f(s['mu0_q90'])}]",
+                f"[{_f(s['mu0_q025'])}, {_f(s['mu0_q975'])}]",
+                _f(s["rhat_max"]),
+                _f(s["ess_min"], 0),
             ]
-        )  # fmt: skip
+        )
     parts.append(
         _table(["condition", "P(μ1 > 0)", "paper", "μ1 mean", "μ1 80 %", "μ1 95 %", "μ0 mean", "μ0 80 %", "μ0 95 %", "R-hat", "ESS"], rows)
     )

@@ -53,7 +53,7 @@ def _row(file: str, c: Column) -> dict[str, Any]:
     return {
         "file": file, "variable": c.name, "description": c.description, "type": c.type, "unit": c.unit,
         "allowed": _allowed(c), "required": int(c.required or c.type == "integer"),
-    }  # fmt: skip
+    }
 
 
 def codebook(frames: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
@@ -133,7 +133,7 @@ def _resource(file: str, columns: list[Column]) -> dict[str, Any]:
         **({} if parquet else {"encoding": "utf-8"}),
         # An empty cell is a missing value (docs/DATA.md): NaN for numbers, "" for strings.
         "schema": {"fields": [_field(c) for c in columns], "missingValues": [""]},
-    }  # fmt: skip
+    }
 
 
 def datapackage(frames: Mapping[str, pd.DataFrame], meta: Mapping[str, Any]) -> dict[str, Any]:

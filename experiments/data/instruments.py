@@ -348,7 +348,7 @@ def score_questionnaire(answers: pd.DataFrame, instruments: Iterable[Instrument]
     order = np.lexsort((
         np.arange(len(out)), (out["row_type"] == "subscale").to_numpy(),
         np.array([first[k] for k in zip(out["participant_id"], out["trial"])]),
-    ))  # fmt: skip
+    ))
     return out.iloc[order].reset_index(drop=True)[cols]
 
 

@@ -178,7 +178,7 @@ def task_metrics(
     px: ArrayLike, py: ArrayLike, p_yaw: ArrayLike,
     rx: ArrayLike, ry: ArrayLike, r_yaw: ArrayLike,
     ticks: ArrayLike, resumed: ArrayLike,
-) -> dict[str, float]:  # fmt: skip
+) -> dict[str, float]:
     """All TASK_METRICS of one task, keyed by their tasks.csv column names."""
     out = pair_metrics(px, py, rx, ry, ticks, resumed)
     for prefix, (x, y, yaw) in (("p_", (px, py, p_yaw)), ("r_", (rx, ry, r_yaw))):

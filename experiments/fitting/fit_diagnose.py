@@ -64,8 +64,12 @@ def _fit_kept(job: tuple[pd.DataFrame, ParticipantConfig, bool, FitSettings]) ->
 
 def _stats(df: pd.DataFrame) -> dict[str, float]:
     cover = lambda n: float(((df[f"{n}_lo"] <= df[f"{n}_true"]) & (df[f"{n}_true"] <= df[f"{n}_hi"])).mean())  # noqa: E731
-    return {"psi_corr": round(float(np.corrcoef(df.psi, df.psi_true)[0, 1]), 3), "c0_corr": round(float(np.corrcoef(df.c0, df.c0_true)[0, 1]), 3),
-            "coverage90_psi": round(cover("psi"), 3), "coverage90_c0": round(cover("c0"), 3)}  # fmt: skip
+    return {
+        "psi_corr": round(float(np.corrcoef(df.psi, df.psi_true)[0, 1]), 3),
+        "c0_corr": round(float(np.corrcoef(df.c0, df.c0_true)[0, 1]), 3),
+        "coverage90_psi": round(cover("psi"), 3),
+        "coverage90_c0": round(cover("c0"), 3),
+    }
 
 
 def temperature_scan(

@@ -58,8 +58,13 @@ def _one_seed(
     return fits, pd.DataFrame(pooled, columns=POOLED_COLUMNS).assign(seed=seed), by_trial, time.perf_counter() - t0
 
 
-def recovery(seeds: tuple[int, ...] = MEASURE_SEEDS, population: PopulationConfig = RECOVERY_POPULATION, workers: int = 2, progress: bool = False,
-             cache: str | Path | None = None) -> tuple[dict[str, Any], pd.DataFrame]:  # fmt: skip
+def recovery(
+    seeds: tuple[int, ...] = MEASURE_SEEDS,
+    population: PopulationConfig = RECOVERY_POPULATION,
+    workers: int = 2,
+    progress: bool = False,
+    cache: str | Path | None = None,
+) -> tuple[dict[str, Any], pd.DataFrame]:
     """`cache`: a folder keeping each seed's fits as it finishes (CACHE/seed-NNNN.json), so an
     interrupted run over many seeds resumes; a seed there is read, not fitted again."""
     t0 = time.perf_counter()

@@ -41,8 +41,12 @@ def rw_spread(pop: PopulationConfig, seeds: Sequence[int], n_trials: int = 13) -
         sd_m.append(t["movement"].std())
         mean_a.append(t["a_void"].mean())
         mean_m.append(t["movement"].mean())
-    return {"a_void_sd": float(np.mean(sd_a)), "movement_sd": float(np.mean(sd_m)),
-            "a_void_mean": float(np.mean(mean_a)), "movement_mean": float(np.mean(mean_m))}  # fmt: skip
+    return {
+        "a_void_sd": float(np.mean(sd_a)),
+        "movement_sd": float(np.mean(sd_m)),
+        "a_void_mean": float(np.mean(mean_a)),
+        "movement_mean": float(np.mean(mean_m)),
+    }
 
 
 def calibrate(factors: Sequence[float] = (0.5, 1.0, 2.0, 3.0), seeds: Sequence[int] = (101, 102, 103)) -> list[dict[str, float]]:

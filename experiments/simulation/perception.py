@@ -56,9 +56,13 @@ def _people(seed: int, n: int, locomotion: str, perception: PerceptionConfig | N
     return people if perception is None else [p.model_copy(update={"perception": perception}) for p in people]
 
 
-def perception_check(seeds: Sequence[int] = (1, 2, 3), conditions: Sequence[str] = PAPER_CONDITIONS,
-                     locomotion: str = "keyboard", onset: float = 3.6,
-                     perception: PerceptionConfig | None = None) -> dict[str, Any]:  # fmt: skip
+def perception_check(
+    seeds: Sequence[int] = (1, 2, 3),
+    conditions: Sequence[str] = PAPER_CONDITIONS,
+    locomotion: str = "keyboard",
+    onset: float = 3.6,
+    perception: PerceptionConfig | None = None,
+) -> dict[str, Any]:
     """Per seed and pooled: accept_corr, speed_error_sd (and within the onset distance), ticks.
     `perception` replaces the participants' own (to show what each source of error does)."""
     per_seed = []
@@ -78,11 +82,14 @@ def perception_check(seeds: Sequence[int] = (1, 2, 3), conditions: Sequence[str]
     corr = [p["accept_corr"] for p in per_seed]
     sd = [p["speed_error_sd"] for p in per_seed]
     return {
-        "seeds": list(seeds), "locomotion": locomotion, "conditions": list(conditions),
+        "seeds": list(seeds),
+        "locomotion": locomotion,
+        "conditions": list(conditions),
         **_measures(all_arrays, onset),
-        "accept_corr_min_seed": min(corr), "speed_error_sd_max_seed": max(sd),
+        "accept_corr_min_seed": min(corr),
+        "speed_error_sd_max_seed": max(sd),
         "per_seed": per_seed,
-    }  # fmt: skip
+    }
 
 
 def _read(participant: SimulatedParticipant, person: ParticipantConfig) -> dict[str, np.ndarray]:
@@ -150,8 +157,12 @@ def _share_in_view(records: list[Any], perception: PerceptionConfig) -> float:
     fov = perception.field_of_view_deg
     if fov is None:
         return 1.0
-    seen = [abs(math.remainder(math.atan2(r.robot.y - r.participant.y, r.robot.x - r.participant.x) - r.participant.yaw, math.tau))
-            <= math.radians(fov) / 2 for r in records if r.robot is not None]  # fmt: skip
+    seen = [
+        abs(math.remainder(math.atan2(r.robot.y - r.participant.y, r.robot.x - r.participant.x) - r.participant.yaw, math.tau))
+        <= math.radians(fov) / 2
+        for r in records
+        if r.robot is not None
+    ]
     return float(np.mean(seen)) if seen else math.nan
 
 
@@ -163,8 +174,13 @@ def seed_interval(values: Sequence[float]) -> dict[str, float]:
     if v.size < 2:
         return {"mean": float(v.mean()) if v.size else math.nan, "low": math.nan, "high": math.nan, "min": math.nan, "max": math.nan}
     half = float(scipy.stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1) / math.sqrt(v.size))
-    return {"mean": round(float(v.mean()), 4), "low": round(float(v.mean()) - half, 4), "high": round(float(v.mean()) + half, 4),
-            "min": round(float(v.min()), 4), "max": round(float(v.max()), 4)}  # fmt: skip
+    return {
+        "mean": round(float(v.mean()), 4),
+        "low": round(float(v.mean()) - half, 4),
+        "high": round(float(v.mean()) + half, 4),
+        "min": round(float(v.min()), 4),
+        "max": round(float(v.max()), 4),
+    }
 
 
 def visibility_summary(df: pd.DataFrame) -> dict[str, Any]:

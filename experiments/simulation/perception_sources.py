@@ -68,8 +68,13 @@ def _rng(seed: int, trial: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([seed, trial, 7]))
 
 
-def replay(views: Sequence[View], person: ParticipantConfig, perception: PerceptionConfig, rng: np.random.Generator,
-           truth: Mapping[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:  # fmt: skip
+def replay(
+    views: Sequence[View],
+    person: ParticipantConfig,
+    perception: PerceptionConfig,
+    rng: np.random.Generator,
+    truth: Mapping[str, np.ndarray] | None = None,
+) -> dict[str, np.ndarray]:
     """The ticks of `views` seen with `perception`: per tick with a robot, whether it was seen,
     the estimate of the robot's acceptance from what was seen and from the true poses (both h
     updated on the seen ticks only, as the participant's), the control state each drives,
@@ -137,8 +142,13 @@ def _cat(parts: Sequence[Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
-def perception_sources(seeds: Sequence[int] = (1, 2, 3, 4, 5), conditions: Sequence[str] = PAPER_CONDITIONS, locomotion: str = "keyboard",
-                       onset: float = 3.6, variants: Mapping[str, Mapping[str, Any]] = VARIANTS) -> dict[str, Any]:  # fmt: skip
+def perception_sources(
+    seeds: Sequence[int] = (1, 2, 3, 4, 5),
+    conditions: Sequence[str] = PAPER_CONDITIONS,
+    locomotion: str = "keyboard",
+    onset: float = 3.6,
+    variants: Mapping[str, Mapping[str, Any]] = VARIANTS,
+) -> dict[str, Any]:
     """Per variant: pooled measures, per seed, per condition, and the mean over seeds with its interval."""
     runs: dict[str, dict[str, list[dict[str, np.ndarray]]]] = {name: {} for name in variants}
     labels: list[str] = []

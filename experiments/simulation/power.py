@@ -157,9 +157,12 @@ def run_one(participants: int, seed: int, cfg: PowerConfig, learning_rate: float
     t0 = time.perf_counter()
     sim = simulate_design(participants, seed, cfg, learning_rate)
     return {
-        "participants": participants, "seed": seed, "learning_rate": sim["meta"]["config"]["learning_rate"],
-        **analyse(sim, seed, cfg), "seconds": time.perf_counter() - t0,
-    }  # fmt: skip
+        "participants": participants,
+        "seed": seed,
+        "learning_rate": sim["meta"]["config"]["learning_rate"],
+        **analyse(sim, seed, cfg),
+        "seconds": time.perf_counter() - t0,
+    }
 
 
 def analyse(sim: Mapping[str, Any], seed: int, cfg: PowerConfig) -> dict[str, Any]:
@@ -272,8 +275,12 @@ def run_power(out_dir: str | Path, seeds: int, cfg: PowerConfig = PowerConfig(),
         tmp.write_text(json.dumps(res) + "\n", encoding="utf-8")
         os.replace(tmp, done)
     runs = [json.loads(path(p, rate, s).read_text(encoding="utf-8")) for p, s, rate in wanted]
-    summary = summarise(runs, cfg) | {"wall_seconds_now": time.perf_counter() - t0, "loadavg_before": list(load0), "loadavg_after": list(os.getloadavg()),
-                                      "seconds_per_run_median": float(np.median([r["seconds"] for r in runs]))}  # fmt: skip
+    summary = summarise(runs, cfg) | {
+        "wall_seconds_now": time.perf_counter() - t0,
+        "loadavg_before": list(load0),
+        "loadavg_after": list(os.getloadavg()),
+        "seconds_per_run_median": float(np.median([r["seconds"] for r in runs])),
+    }
     (out / "power.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     return summary
 
@@ -305,8 +312,12 @@ def normal_power(
         q = (mean[:, 0] - mean[:, j]) / np.sqrt(mse / 2 * (1 / n[0] + 1 / n[j]))
         above &= q > q_crit
     first = mean.argmax(axis=1) == 0
-    return {"anova": float(anova.mean()), "anova_first_highest": float((anova & first).mean()),
-            "tukey_first_above_all": float(above.mean()), "reps": reps}  # fmt: skip
+    return {
+        "anova": float(anova.mean()),
+        "anova_first_highest": float((anova & first).mean()),
+        "tukey_first_above_all": float(above.mean()),
+        "reps": reps,
+    }
 
 
 def paper_normal(reps: int = 20_000) -> dict[str, Any]:

@@ -106,11 +106,16 @@ def _record_values(rec: TickRecord) -> dict[str, float]:
     nan = math.nan
     r, s, e = rec.robot, rec.robot_state, rec.robot_est
     return {
-        "rx": r.x if r else nan, "ry": r.y if r else nan, "r_yaw": r.yaw if r else nan,
-        "r_c": s[0] if s else nan, "r_a": s[1] if s else nan,
-        "est_c": e[0] if e else nan, "est_a": e[1] if e else nan,
-        "target_x": rec.target_xy[0], "target_y": rec.target_xy[1],
-    }  # fmt: skip
+        "rx": r.x if r else nan,
+        "ry": r.y if r else nan,
+        "r_yaw": r.yaw if r else nan,
+        "r_c": s[0] if s else nan,
+        "r_a": s[1] if s else nan,
+        "est_c": e[0] if e else nan,
+        "est_a": e[1] if e else nan,
+        "target_x": rec.target_xy[0],
+        "target_y": rec.target_xy[1],
+    }
 
 
 def _row_dev(row: Any, rec: TickRecord) -> dict[str, float]:

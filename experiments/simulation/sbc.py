@@ -172,11 +172,15 @@ def summarise(results: Sequence[Mapping[str, Any]], cfg: SBCConfig) -> dict[str,
     return {
         "parameters": params,
         "datasets": len(results),
-        "draws": cfg.draws, "thin": cfg.thin, "warmup": cfg.warmup, "bins": cfg.bins, "repeated": cfg.repeated,
+        "draws": cfg.draws,
+        "thin": cfg.thin,
+        "warmup": cfg.warmup,
+        "bins": cfg.bins,
+        "repeated": cfg.repeated,
         "target_accept": _target_accept(cfg),
         "divergent_datasets": int(sum(r["divergences"] > 0 for r in results)),
         "seconds_per_dataset_median": float(np.median([r["seconds"] for r in results])),
-    }  # fmt: skip
+    }
 
 
 def run_sbc(

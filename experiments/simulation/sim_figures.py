@@ -112,8 +112,13 @@ def scenario_figure(runs: dict[str, Run], titles: dict[str, str], title: str, ta
             ax.plot(*goal.position(FIELD, None), "o", color="red", ms=9, zorder=5)
         ax.plot(run.px, run.py, color=P_COLOUR, lw=1.6, label="participant")
         ax.plot(run.rx, run.ry, color=R_COLOUR, lw=1.6, label="robot")
-        _arrows(ax, np.array([r.participant.x for r in recs]), np.array([r.participant.y for r in recs]),
-                np.array([r.participant.yaw for r in recs]), P_COLOUR)  # fmt: skip
+        _arrows(
+            ax,
+            np.array([r.participant.x for r in recs]),
+            np.array([r.participant.y for r in recs]),
+            np.array([r.participant.yaw for r in recs]),
+            P_COLOUR,
+        )
         _arrows(ax, run.rx, run.ry, np.array([r.robot.yaw for r in recs]), R_COLOUR)
         ax.set_title(titles[cond], fontsize=9)
         if col == 0:

@@ -61,10 +61,13 @@ def stability(samples: pd.DataFrame, columns: Sequence[str] = ("est_a", "est_c")
         sat = sum(p["saturated"] * p["minutes"] for p in per) / minutes
         flips = sum(p["flips_per_min"] * p["minutes"] for p in per) / minutes
         out[col] = {
-            "trials": len(per), "minutes": round(minutes, 2), "saturated": round(sat, 4), "flips_per_min": round(flips, 3),
+            "trials": len(per),
+            "minutes": round(minutes, 2),
+            "saturated": round(sat, 4),
+            "flips_per_min": round(flips, 3),
             "saturated_trials": _spread([p["saturated"] for p in per]),
             "flips_per_min_trials": _spread([p["flips_per_min"] for p in per]),
-        }  # fmt: skip
+        }
     return out
 
 

@@ -18,8 +18,13 @@ from hai_server import HAI, REPO
 @pytest.mark.slow
 @pytest.mark.timeout(600)
 def test_bench_attack_link_flood_mints_participants_and_evicts_every_one() -> None:
-    r = subprocess.run([*HAI, "bench", "attack", "--kind", "link-flood", "--seconds", "4", "--settle", "10", "--json"],
-                       cwd=REPO, capture_output=True, text=True, timeout=550)  # fmt: skip
+    r = subprocess.run(
+        [*HAI, "bench", "attack", "--kind", "link-flood", "--seconds", "4", "--settle", "10", "--json"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=550,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     out = json.loads(r.stdout.strip().splitlines()[-1])
     assert out["attack"]["minted"] > 0 and out["attack"]["sockets"] == out["attack"]["minted"], out["attack"]

@@ -32,8 +32,12 @@ def _nginx(tmp_path: Path, upstreams: list[int]) -> tuple[Proxy, str]:
     https, http = free_port(), free_port()
     main = nginx_main(tmp_path / "nginx", nginx_site(upstreams, cert=cert, key=key, https_port=https, http_port=http))
     log = tmp_path / "nginx" / "error.log"
-    proc = subprocess.Popen([tool("nginx", "nginx"), "-p", str(tmp_path / "nginx"), "-c", str(main), "-g", "daemon off;"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True)  # fmt: skip
+    proc = subprocess.Popen(
+        [tool("nginx", "nginx"), "-p", str(tmp_path / "nginx"), "-c", str(main), "-g", "daemon off;"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
     return Proxy(proc, f"https://127.0.0.1:{https}", log), str(cert)
 
 
@@ -123,8 +127,13 @@ def test_a_participant_walks_through_the_proxy_and_metrics_show_the_trial(
     assert _metric(after, 'hai_participants{state="running"}') == 0.0
     out = tmp_path / "export"
     srv.cli("export", "--out", str(out), "--data", str(srv.data_dir))
-    v = subprocess.run([FRICTIONLESS, "validate", str(out / "datapackage.json")], capture_output=True, text=True, timeout=120,
-                       env={**os.environ, "COLUMNS": "200"})  # fmt: skip
+    v = subprocess.run(
+        [FRICTIONLESS, "validate", str(out / "datapackage.json")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "COLUMNS": "200"},
+    )
     assert v.returncode == 0, v.stdout + v.stderr
     assert (
         srv.query("SELECT answer FROM questionnaire_answers WHERE participant_id = ? AND item = 'comments'", (p.id,))[0][0]
@@ -172,8 +181,13 @@ def test_with_two_servers_each_participant_stays_on_one(kind: str, pg_url: str, 
         ids = [f"route-{i}" for i in range(12)]
         for pid in ids:
             # Through the proxy's experimenter API (a CLI start per participant is slow on a busy machine).
-            made = httpx.post(proxy.url + "/admin/api/participants", json={"id": pid}, verify=tls, timeout=30,
-                              headers={"Authorization": f"Bearer {servers[0].admin_token}"})  # fmt: skip
+            made = httpx.post(
+                proxy.url + "/admin/api/participants",
+                json={"id": pid},
+                verify=tls,
+                timeout=30,
+                headers={"Authorization": f"Bearer {servers[0].admin_token}"},
+            )
             assert made.status_code == 201, made.text
             link = made.json()["link"]
             p = Participant(pid, link)

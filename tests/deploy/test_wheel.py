@@ -212,8 +212,11 @@ def test_every_page_and_every_static_file_is_served_from_the_install(served: Ser
     for rel in files:
         r = httpx.get(f"{srv.base_url}/static/{rel}", timeout=30)
         assert r.status_code == 200 and r.content == (STATIC / rel).read_bytes(), rel
-    r = httpx.post(srv.base_url + q["url"], data={"safety": "5", "likeability": "6", "in_my_way": "2", "understood_me": "4", "comments": "x"},
-                   follow_redirects=False)  # fmt: skip
+    r = httpx.post(
+        srv.base_url + q["url"],
+        data={"safety": "5", "likeability": "6", "in_my_way": "2", "understood_me": "4", "comments": "x"},
+        follow_redirects=False,
+    )
     assert r.status_code == 303 and "Thank you" in httpx.get(p.link).text
     out = installed.work / "export"
     srv.cli("export", "--out", str(out), "--data", str(srv.data_dir))

@@ -202,9 +202,13 @@ def make_export(
         {"participant_id": pids, "external_id": "", "age": 21.0, "gender": "", "note": "synthetic", "created_at": "2025-01-01T09:00:00Z"}
     )
     return write_export(
-        out, samples=samples, trials=pd.DataFrame(trials), participants=participants,
-        meta={"config": CONFIG, "source": "tests/experiments/exp_synth.py"}, overwrite=overwrite,
-    )  # fmt: skip
+        out,
+        samples=samples,
+        trials=pd.DataFrame(trials),
+        participants=participants,
+        meta={"config": CONFIG, "source": "tests/experiments/exp_synth.py"},
+        overwrite=overwrite,
+    )
 
 
 if __name__ == "__main__":

@@ -97,8 +97,12 @@ def test_report_has_inline_figures_tables_and_counts(analysed: Path) -> None:
         'id="repeated"' in html and "participant:trial levels" in html and "the paper&#x27;s ANOVA and Tukey HSD" in html
     )  # a heading's text is escaped
     assert sorted(p.name for p in (analysed / "figures").iterdir()) == [
-        "avoid.png", "avoid_index.png", "movement.png", "posterior.png", "trajectories.png",
-    ]  # fmt: skip
+        "avoid.png",
+        "avoid_index.png",
+        "movement.png",
+        "posterior.png",
+        "trajectories.png",
+    ]
 
 
 def test_exclude_interrupted_leaves_the_paused_task_out_but_counts_it(small_export: Path, tmp_path: Path) -> None:

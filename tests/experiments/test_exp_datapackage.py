@@ -23,8 +23,13 @@ FRICTIONLESS = str(Path(sys.executable).with_name("frictionless"))
 
 
 def _validate(folder: Path) -> dict:
-    r = subprocess.run([FRICTIONLESS, "validate", "--json", str(folder / DATAPACKAGE_FILE)], capture_output=True, text=True,
-                       timeout=120, env={**os.environ, "COLUMNS": "200"})  # fmt: skip
+    r = subprocess.run(
+        [FRICTIONLESS, "validate", "--json", str(folder / DATAPACKAGE_FILE)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "COLUMNS": "200"},
+    )
     report = json.loads(r.stdout)
     assert (r.returncode == 0) == report["valid"], r.stderr
     return report
@@ -90,6 +95,9 @@ def test_frictionless_finds_data_that_breaks_the_schema(simulated: Path, tmp_pat
     assert not report["valid"]
     found = {(t["name"], e["fieldName"], e["type"]) for t in report["tasks"] for e in t["errors"]}
     assert found == {
-        ("samples", "phase", "constraint-error"), ("samples", "px", "constraint-error"), ("samples", "keys", "constraint-error"),
-        ("trials", "missed_ticks", "constraint-error"), ("tasks", "duration", "type-error"),
-    }  # fmt: skip
+        ("samples", "phase", "constraint-error"),
+        ("samples", "px", "constraint-error"),
+        ("samples", "keys", "constraint-error"),
+        ("trials", "missed_ticks", "constraint-error"),
+        ("tasks", "duration", "type-error"),
+    }

@@ -19,8 +19,12 @@ def _seed_file(cache: Path, seed: int, rng: np.random.Generator, population: dic
     trials = [{"participant_id": f"sim-{k:03d}", "trial": 1, "psi": psi[k], "psi_lo90": psi[k] - 0.01, "psi_hi90": psi[k] + 0.01,
                "c0": c0[k], "c0_lo90": c0[k] - 0.4, "c0_hi90": c0[k] + 0.4, "seed": seed, "psi_true": psi_true[k], "c0_true": c0_true[k]}
               for k in range(n)]  # fmt: skip
-    pooled = [dict(zip(POOLED_COLUMNS, (psi[k], psi[k] - 0.01, psi[k] + 0.01, psi_true[k], c0[k], c0[k] - 0.4, c0[k] + 0.4, c0_true[k])), seed=seed)
-              for k in range(n)]  # fmt: skip
+    pooled = [
+        dict(
+            zip(POOLED_COLUMNS, (psi[k], psi[k] - 0.01, psi[k] + 0.01, psi_true[k], c0[k], c0[k] - 0.4, c0[k] + 0.4, c0_true[k])), seed=seed
+        )
+        for k in range(n)
+    ]
     cache.mkdir(exist_ok=True)
     (cache / f"seed-{seed:04d}.json").write_text(
         json.dumps(

@@ -41,8 +41,13 @@ def mixed_export(small_export: Path, tmp_path_factory: pytest.TempPathFactory) -
     hit = in_task & samples["event"].fillna("").str.contains("reached")
     assert hit.sum() == 1
     samples.loc[hit, "event"] = samples.loc[hit, "event"].str.replace("reached", "skipped")
-    out = write_export(tmp_path_factory.mktemp("inclusion") / "export", samples=samples, trials=trials,
-                       participants=e.participants, meta=e.meta.model_dump())  # fmt: skip
+    out = write_export(
+        tmp_path_factory.mktemp("inclusion") / "export",
+        samples=samples,
+        trials=trials,
+        participants=e.participants,
+        meta=e.meta.model_dump(),
+    )
     return read_export(out), aborted, skipped, interrupted
 
 

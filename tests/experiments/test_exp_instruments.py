@@ -134,11 +134,16 @@ def _answers(rows: list[tuple]) -> pd.DataFrame:
 
 def test_scoring_reverses_reverse_keyed_items_and_adds_subscale_rows(tmp_path: Path) -> None:
     ins = load_instrument(_fixture(tmp_path))
-    a = _answers([
-        ("P1", 1, "RW", "demo_a", "4"), ("P1", 1, "RW", "demo_b", "2"), ("P1", 1, "RW", "demo_c", "35"),
-        ("P1", 2, "psi=0.01", "demo_a", "5"), ("P1", 2, "psi=0.01", "demo_c", "7"),  # demo_b missing, 7 is off the 5-grid
-        ("P1", 2, "psi=0.01", "free", "hello"),
-    ])  # fmt: skip
+    a = _answers(
+        [
+            ("P1", 1, "RW", "demo_a", "4"),
+            ("P1", 1, "RW", "demo_b", "2"),
+            ("P1", 1, "RW", "demo_c", "35"),
+            ("P1", 2, "psi=0.01", "demo_a", "5"),
+            ("P1", 2, "psi=0.01", "demo_c", "7"),  # demo_b missing, 7 is off the 5-grid
+            ("P1", 2, "psi=0.01", "free", "hello"),
+        ]
+    )
     s = score_questionnaire(a, [ins])
     assert list(s.columns) == [*QUESTIONNAIRE_COLUMNS, "instrument", "row_type", "score"]
     items = s[s["row_type"] == "item"].set_index(["trial", "item"])

@@ -138,10 +138,13 @@ def test_per_trial_is_the_whole_table_sorted_by_participant_and_trial() -> None:
     ]
     pt = per_trial(pd.DataFrame(rows, columns=TASK_FIELDS))
     want = pd.DataFrame(
-        [("P1", 1, "psi=0.01", 0.01, 0.25, np.nan, 1, 0), ("P1", 2, "psi=0.005", 0.005, 0.5, np.nan, 1, 0),
-         ("P2", 2, "RW", np.nan, np.nan, 8.0, 0, 1)],
+        [
+            ("P1", 1, "psi=0.01", 0.01, 0.25, np.nan, 1, 0),
+            ("P1", 2, "psi=0.005", 0.005, 0.5, np.nan, 1, 0),
+            ("P2", 2, "RW", np.nan, np.nan, 8.0, 0, 1),
+        ],
         columns=list(PER_TRIAL_COLUMNS),
-    )  # fmt: skip
+    )
     pd.testing.assert_frame_equal(pt, want, check_dtype=False)
 
 

@@ -106,8 +106,11 @@ def _sweep_rows(seed: int, low_mean: float, avoid_p: float, tukey_p: float, move
 def test_power_from_a_sweeps_seeds_follows_the_detection_rules() -> None:
     import pandas as pd
 
-    per_seed = pd.DataFrame(_sweep_rows(1, 0.3, 0.001, 0.01, 0.001, 0.97) + _sweep_rows(2, 0.3, 0.001, 0.2, 0.001, 0.5)
-                            + _sweep_rows(3, 0.05, 0.001, 0.01, 0.3, 0.96))  # fmt: skip
+    per_seed = pd.DataFrame(
+        _sweep_rows(1, 0.3, 0.001, 0.01, 0.001, 0.97)
+        + _sweep_rows(2, 0.3, 0.001, 0.2, 0.001, 0.5)
+        + _sweep_rows(3, 0.05, 0.001, 0.01, 0.3, 0.96)
+    )
     det = power.sweep_detections(per_seed)
     # Seed 3: psi=0.001 lowest, so neither H1 rule holds however small p is (its Tukey diffs are positive).
     assert det == {"h1_anova": [True, True, False], "h1_tukey": [True, False, False], "h2": [True, False, True], "h3": [True, True, False]}

@@ -48,9 +48,14 @@ def test_declining_consent_ends_the_study_as_returned() -> None:
 
 @pytest.mark.parametrize(
     ("change", "failure"),
-    [({"webgl": False}, "webgl"), ({"width": 799}, "window"), ({"height": 300}, "window"), ({"keyboard": False}, "keyboard"),
-     ({"fps": 29.9}, "fps")],
-)  # fmt: skip
+    [
+        ({"webgl": False}, "webgl"),
+        ({"width": 799}, "window"),
+        ({"height": 300}, "window"),
+        ({"keyboard": False}, "keyboard"),
+        ({"fps": 29.9}, "fps"),
+    ],
+)
 def test_each_requirement_missed_screens_out(change: dict, failure: str) -> None:
     result = GOOD.model_copy(update=change)
     assert preflight_failures(result, STUDY) == [failure]

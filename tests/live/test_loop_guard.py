@@ -27,8 +27,12 @@ def test_the_store_refuses_calls_from_the_guarded_thread_and_serves_others(tmp_p
     try:
         st.create_participant(ParticipantCreate(id="G", conditions="RW", skip_familiarization=True, skip_practice=True))
         st.guard_thread(threading.get_ident(), strict=True)
-        for call in (lambda: st.get_participant("G"), lambda: st.load_participant("G"), lambda: st.sample_count(),
-                     lambda: st.apply(StartPhase("G", Step(StepKind.TRIAL, 1), 1.0))):  # fmt: skip
+        for call in (
+            lambda: st.get_participant("G"),
+            lambda: st.load_participant("G"),
+            lambda: st.sample_count(),
+            lambda: st.apply(StartPhase("G", Step(StepKind.TRIAL, 1), 1.0)),
+        ):
             with pytest.raises(StoreOnLoopError, match="on the event loop"):
                 call()
         assert st.calls_on_loop == 4

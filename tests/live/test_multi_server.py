@@ -170,8 +170,12 @@ def test_two_servers_on_one_postgresql(pg_url: str, start_server, tmp_path: Path
 
     # Withdrawn through the other server: the one that has them commits and lets go first.
     assert b.query("SELECT owner FROM leases WHERE participant_id = 'M01'")[0][0] == b.stats()["leases"]["owner"]
-    r = httpx.delete(f"{a.base_url}/admin/api/participants/M01", params={"confirm": "M01"},
-                     headers={"authorization": f"Bearer {a.admin_token}"}, timeout=30)  # fmt: skip
+    r = httpx.delete(
+        f"{a.base_url}/admin/api/participants/M01",
+        params={"confirm": "M01"},
+        headers={"authorization": f"Bearer {a.admin_token}"},
+        timeout=30,
+    )
     assert r.status_code == 200, r.text
     time.sleep(1.0)
     for table in ("participants", "samples", "phases", "progress", "leases"):

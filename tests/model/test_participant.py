@@ -28,9 +28,12 @@ EXACT = PerceptionConfig(model="exact", field_of_view_deg=None)
 
 @settings(deadline=None, max_examples=200)
 @given(
-    c=st.floats(-0.9, 0.9), a=st.floats(-0.9, 0.9), psi=st.floats(-0.05, 0.0), rate=st.floats(0.05, 1.0),
+    c=st.floats(-0.9, 0.9),
+    a=st.floats(-0.9, 0.9),
+    psi=st.floats(-0.05, 0.0),
+    rate=st.floats(0.05, 1.0),
     other=st.tuples(st.floats(-1, 1), st.floats(-1, 1)),
-)  # fmt: skip
+)
 def test_rejection_stays_strictly_inside_and_within_its_bound(c: float, a: float, psi: float, rate: float, other) -> None:
     pull = rate * 0.05
     s = (c, a)
@@ -298,9 +301,13 @@ def test_toward_the_object_it_walks_where_its_approach_state_and_the_objects_goa
     K c grad I with c its approach state (here drawn toward the robot beside its path), where its
     running state (wary) would turn it away and the goal alone would not turn it at all."""
     person = _still_person(
-        psi=0.0, perception=EXACT, social_gain=3.0, goal_weight_object=0.5,
-        initial=State(c=-0.8, a=-0.8), approach_state=State(c=0.8, a=0.8),
-    )  # fmt: skip
+        psi=0.0,
+        perception=EXACT,
+        social_gain=3.0,
+        goal_weight_object=0.5,
+        initial=State(c=-0.8, a=-0.8),
+        approach_state=State(c=0.8, a=0.8),
+    )
     target, robot = (4.0, 0.0), Pose(1.5, 1.2, -math.pi / 2)
     vx, vy, _ = person.want(target, True, robot)
     assert math.atan2(vy, vx) > math.radians(person.cfg.deadband_deg)  # the wish it should act on turns left

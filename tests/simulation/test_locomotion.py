@@ -57,11 +57,14 @@ def test_the_learning_rate_reaches_every_participant_and_bad_settings_are_refuse
         drawn_participants(trials_per_condition=COUNTS, conditions=CONDITIONS, seed=3, learning_rate=1.5)
 
 
-@pytest.mark.parametrize(("args", "message"), [
-    (["--locomotion", "walking"], "--locomotion must be keyboard or treadmill"),
-    (["--learning-rate", "2"], "--learning-rate must lie in [0, 1]"),
-    (["--learning-rate", "-0.1"], "--learning-rate must lie in [0, 1]"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--locomotion", "walking"], "--locomotion must be keyboard or treadmill"),
+        (["--learning-rate", "2"], "--learning-rate must lie in [0, 1]"),
+        (["--learning-rate", "-0.1"], "--learning-rate must lie in [0, 1]"),
+    ],
+)
 def test_the_cli_refuses_a_bad_locomotion_or_learning_rate_with_a_clear_message(tmp_path: Path, args: list[str], message: str) -> None:
     for command in (
         ["simulate", "experiment", "--out", str(tmp_path / "x")],

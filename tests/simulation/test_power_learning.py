@@ -18,14 +18,17 @@ def _app():  # type: ignore[no-untyped-def]
     return app
 
 
-@pytest.mark.parametrize(("args", "message"), [
-    (["--learning-rate", "0,1.5"], "--learning-rate: rates in [0, 1]"),
-    (["--learning-rate", "-0.1"], "--learning-rate: rates in [0, 1]"),
-    (["--learning-rate", "0.1,x"], "--learning-rate must be numbers in [0, 1] separated by commas"),
-    (["--learning-rate", "0.3,0.3"], "--learning-rate lists a rate twice"),
-    (["--learning-rate", ","], "--learning-rate: rates in [0, 1]"),
-    (["--locomotion", "walking"], "--locomotion must be keyboard or treadmill"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--learning-rate", "0,1.5"], "--learning-rate: rates in [0, 1]"),
+        (["--learning-rate", "-0.1"], "--learning-rate: rates in [0, 1]"),
+        (["--learning-rate", "0.1,x"], "--learning-rate must be numbers in [0, 1] separated by commas"),
+        (["--learning-rate", "0.3,0.3"], "--learning-rate lists a rate twice"),
+        (["--learning-rate", ","], "--learning-rate: rates in [0, 1]"),
+        (["--locomotion", "walking"], "--locomotion must be keyboard or treadmill"),
+    ],
+)
 def test_power_refuses_bad_learning_rates_and_locomotion_before_simulating(tmp_path: Path, args: list[str], message: str) -> None:
     out = tmp_path / "p"
     r = CliRunner().invoke(_app(), ["simulate", "power", "--participants", "3", "--seeds", "1", "--out", str(out), *args])

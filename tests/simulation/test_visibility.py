@@ -14,8 +14,11 @@ from experiments.simulation.perception import visibility_effect, visibility_summ
 
 def test_the_summary_pairs_the_two_views_by_seed() -> None:
     # Seed 2 raises both views by the same amount: paired, the difference has no spread.
-    rows = [{"seed": s, "view": v, "condition": "RW", "a_void": base + s / 10, "movement": 5.0 + s, "in_view": 0.5 if v == "fov90" else 1.0}
-            for s in (1, 2, 3) for v, base in (("fov90", 0.2), ("all", 0.1))]  # fmt: skip
+    rows = [
+        {"seed": s, "view": v, "condition": "RW", "a_void": base + s / 10, "movement": 5.0 + s, "in_view": 0.5 if v == "fov90" else 1.0}
+        for s in (1, 2, 3)
+        for v, base in (("fov90", 0.2), ("all", 0.1))
+    ]
     got = visibility_summary(pd.DataFrame(rows))["conditions"]["RW"]
     d = got["a_void_fov90_minus_all"]
     assert d["mean"] == pytest.approx(0.1) and d["low"] == pytest.approx(0.1) and d["high"] == pytest.approx(0.1)

@@ -39,8 +39,12 @@ def test_a_second_server_reaching_the_same_sqlite_file_by_another_path_exits_3(s
 def test_a_server_whose_clock_is_61_minutes_ahead_of_the_database_refuses_to_start(pg_url: str, tmp_path) -> None:  # type: ignore[no-untyped-def]
     faketime = shutil.which("faketime")
     assert faketime, "faketime is missing: `make test` installs it (apt-get install faketime)"
-    env = {**os.environ, "HAI_ADMIN_TOKEN": "test-admin-token-0123456789abcdef", "HAI_DATABASE_URL": pg_url,
-           "FAKETIME_DONT_FAKE_MONOTONIC": "1"}  # fmt: skip
+    env = {
+        **os.environ,
+        "HAI_ADMIN_TOKEN": "test-admin-token-0123456789abcdef",
+        "HAI_DATABASE_URL": pg_url,
+        "FAKETIME_DONT_FAKE_MONOTONIC": "1",
+    }
     env.pop("HAI_CONFIG", None)
     r = _serve(env, "--data", str(tmp_path / "d"), prefix=[faketime, "-f", "+61m"])
     assert r.returncode != 0

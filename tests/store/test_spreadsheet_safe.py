@@ -27,8 +27,13 @@ def test_the_spreadsheet_safe_copy_defuses_formulas_and_the_export_stays_exact(t
         store.create_participant(ParticipantCreate(id=pid, note=note, gender="-x"))
     store.close()
     for out, extra in (("exact", []), ("safe", ["--spreadsheet-safe"])):
-        r = subprocess.run([*HAI, "export", "--out", str(tmp_path / out), *extra, "--data", str(data)], cwd=REPO,
-                           capture_output=True, text=True, timeout=120)  # fmt: skip
+        r = subprocess.run(
+            [*HAI, "export", "--out", str(tmp_path / out), *extra, "--data", str(data)],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert r.returncode == 0, r.stderr
     exact, safe = _participants(tmp_path / "exact"), _participants(tmp_path / "safe")
     for pid, note in notes.items():

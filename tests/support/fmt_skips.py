@@ -4,10 +4,10 @@
 
 Lists every marker under PATH (default: the repository) with that count. A marker on an
 inner line of a statement holds off nothing (the formatter only skips whole statements),
-and one that keeps a layout one or two lines shorter than the formatter's is not worth
+and one that keeps a layout up to five lines shorter than the formatter's is not worth
 the exception: `--remove N` takes out (and lists) those whose statement the formatter
 lays out in at most N more lines, measured again after each removal. `make format` runs
-it with N = 2.
+it with N = 5.
 """
 
 from __future__ import annotations

@@ -26,9 +26,13 @@ class InProcessServer(ServerProcess):
     def __init__(self, data_dir: Path, **settings: Any):
         super().__init__(data_dir)
         self.settings = Settings(
-            data=data_dir, port=self.port, admin_token=ADMIN_TOKEN, base_url=self.base_url,
-            strict_loop=True, **settings,
-        )  # fmt: skip
+            data=data_dir,
+            port=self.port,
+            admin_token=ADMIN_TOKEN,
+            base_url=self.base_url,
+            strict_loop=True,
+            **settings,
+        )
         self.app = create_app(self.settings)
         config = uvicorn.Config(self.app, host="127.0.0.1", port=self.port, log_level="warning", lifespan="on",
                                 ws_max_size=1 << 20, ws_per_message_deflate=False, access_log=False)  # fmt: skip

@@ -173,10 +173,13 @@ def score() -> int:
     killed = sum(c["killed"] for c in per_module.values())
     total = killed + len(survivors)
     not_run = sum(c["not run"] for c in per_module.values())
-    print(f"mutation score: {100 * killed / total if total else 0:.1f} % killed ({killed} of {total} run; "
-          f"{len(survivors)} survivors: {n_equivalent} equivalent and {n_left} not equivalent "
-          f"but left, each with its reason in tests/support/mutation_survivors.md; {len(unexplained)} unexplained"
-          + (f"; {not_run} not run yet" if not_run else "") + ")")  # fmt: skip
+    print(
+        f"mutation score: {100 * killed / total if total else 0:.1f} % killed ({killed} of {total} run; "
+        f"{len(survivors)} survivors: {n_equivalent} equivalent and {n_left} not equivalent "
+        f"but left, each with its reason in tests/support/mutation_survivors.md; {len(unexplained)} unexplained"
+        + (f"; {not_run} not run yet" if not_run else "")
+        + ")"
+    )
     return 0
 
 

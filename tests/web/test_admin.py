@@ -65,13 +65,16 @@ def test_create_by_form_with_conditions_set_by_hand(server: ServerProcess, admin
         "gender": "female",
         "note": "left-handed;\nwore glasses",
         "assignment": "manual",
-        "cond1_kind": "model", "cond1_psi": "0.02", "cond1_c0": "-0.25", "cond1_a0": "0.75",
+        "cond1_kind": "model",
+        "cond1_psi": "0.02",
+        "cond1_c0": "-0.25",
+        "cond1_a0": "0.75",
         "cond2_kind": "RW",
         "cond3_kind": "",
         "skip_familiarization": "on",
         "skip_practice": "on",
         "seed": "12345",
-    }  # fmt: skip
+    }
     r = post_form(admin, "/admin/participants", fields)
     assert r.status_code == 303 and r.headers["location"] == "/admin/participants/P-form-1?done=created"
     page = admin.get(r.headers["location"])

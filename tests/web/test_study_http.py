@@ -108,8 +108,11 @@ def test_study_form_creates_a_study(server: ServerProcess) -> None:
     assert r.status_code == 303, r.text
     listed = admin.get("/admin/studies").text
     assert "form-1" in listed and "/s/" in listed
-    bad = post_form(admin, "/admin/studies", {"name": "form 2!", "rotation": "psi=abc", "min_fps": "x", "min_width": "800",
-                                              "min_height": "450", "lang": "en"})  # fmt: skip
+    bad = post_form(
+        admin,
+        "/admin/studies",
+        {"name": "form 2!", "rotation": "psi=abc", "min_fps": "x", "min_width": "800", "min_height": "450", "lang": "en"},
+    )
     assert bad.status_code == 422 and "not created" in bad.text
     named = set(re.findall(r'<a href="#([a-z_]+)">', bad.text))
     assert named == {"name", "rotation", "min_fps"}, named  # every problem at once, not the first only

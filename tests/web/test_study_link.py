@@ -126,8 +126,11 @@ def test_paused_and_closed_studies_take_nobody_new_and_every_edit_is_logged(serv
         server.base_url + "/admin/api/studies/edit-1", json={"rotation": "RW"}, headers={"Authorization": f"Bearer {server.admin_token}"}
     )
     assert api.status_code == 422 and "cannot change rotation" in api.text
-    api = httpx.patch(server.base_url + "/admin/api/studies/edit-1", json={"status": "open", "quota_per_row": 3},
-                      headers={"Authorization": f"Bearer {server.admin_token}"})  # fmt: skip
+    api = httpx.patch(
+        server.base_url + "/admin/api/studies/edit-1",
+        json={"status": "open", "quota_per_row": 3},
+        headers={"Authorization": f"Bearer {server.admin_token}"},
+    )
     assert api.status_code == 200 and api.json()["changed"] == {
         "status": {"old": "closed", "new": "open"},
         "quota_per_row": {"old": None, "new": 3},
@@ -185,8 +188,13 @@ def test_commands_refuse_a_data_folder_without_a_database(tmp_path: Path) -> Non
     def hai(*args: str) -> subprocess.CompletedProcess[str]:
         return subprocess.run([*HAI, *args], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
 
-    for cmd in (("participant", "add", "P01"), ("participant", "list"), ("study", "add", "s1"), ("study", "list"),
-                ("export", "--out", str(tmp_path / "out"))):  # fmt: skip
+    for cmd in (
+        ("participant", "add", "P01"),
+        ("participant", "list"),
+        ("study", "add", "s1"),
+        ("study", "list"),
+        ("export", "--out", str(tmp_path / "out")),
+    ):
         r = hai(*cmd, "--data", "typo")
         assert r.returncode == 2 and "the data folder typo does not exist" in r.stderr and "hai init" in r.stderr, cmd
     assert not (tmp_path / "typo").exists()
