@@ -7,6 +7,8 @@ Read from the source with `ast` (tests/support/import_graph.py); nothing is impo
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -158,3 +160,12 @@ def test_the_flows_tests_need_no_server_store_or_socket() -> None:
 def test_tests_mirror_the_layout() -> None:
     for part in ("flow", "live", "store", "web", "bench"):
         assert list((REPO / "tests" / part).glob("test_*.py")), f"tests/{part}/ has tests of app/{part}/"
+
+
+def test_the_server_starts_without_the_analysis_and_replay_stacks() -> None:
+    # pandas and viser are for exports, analyses and recordings, which worker processes build
+    # (app/web/heavy.py); imported by the server they cost every start a third of a second.
+    code = "import sys, app.cli.main; from app.web import create_app; print(sorted(m for m in ('pandas', 'viser', 'scipy', 'matplotlib') if m in sys.modules))"
+    r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip() == "[]", f"the server's imports load {r.stdout.strip()}"

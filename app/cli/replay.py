@@ -32,8 +32,8 @@ def replay(
     """Write the trial's replay: first-person and top-down views, a timeline with tasks and
     events, and the robot's c, a, est_c, est_a synced to it, in one file with no network;
     with --viser, also the trial as a viser scene recording."""
+    from app.replay import VIEWS
     from app.replay.page import render
-    from app.replay.recording import VIEWS
     from app.replay.trace import TraceError, trial_trace
 
     if view not in VIEWS:

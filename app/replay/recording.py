@@ -21,7 +21,7 @@ import io
 import math
 import threading
 from collections.abc import Callable
-from typing import Literal, TypeVar
+from typing import TypeVar
 
 import numpy as np
 import viser
@@ -30,14 +30,13 @@ from viser import _messages
 from viser.infra import StateSerializer
 
 from app.live.view import EYE_HEIGHT, H_FOV, ParticipantScene, horizontal_to_vertical_fov, yaw_wxyz
+from app.replay import VIEWS, View
 from app.replay.trace import Trace
 from model.geometry import Pose
 from model.params import FieldConfig
 from model.tasks import kind_of
 
 T = TypeVar("T")
-View = Literal["first-person", "top-down"]
-VIEWS: tuple[View, ...] = ("first-person", "top-down")
 
 #: The viewer's aspect the first-person field of view is set for (the Replay page's frames are 16:9).
 ASPECT = (16, 9)

@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import pandas as pd
 from pydantic import BaseModel
 
 #: The participant's view as the server draws it (app/live/view.py, app/settings.py).
 from app.scene import POLE_HEIGHT, POLE_RADIUS
 from app.settings import EYE_HEIGHT, HORIZONTAL_FOV_DEG
 from experiments.data.schema import split_events
+
+if TYPE_CHECKING:  # the frames come built: the server imports pandas only where it builds them
+    import pandas as pd
 
 
 class TraceError(ValueError):

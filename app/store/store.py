@@ -34,7 +34,7 @@ from app.schemas import (
     StudyRecord,
 )
 from app.settings import Settings
-from app.store import export, studies as st
+from app.store import studies as st
 from app.store.apply import SetExternalId, SetLang, StoreOp, apply as apply_op
 from app.store.database import Database
 from app.store.engine import insert_ignore, integrity_check, is_unique_violation, scrub_wal
@@ -273,9 +273,14 @@ class Store:
             return integrity_check(conn)
 
     # --- export ----------------------------------------------------------------------------
+    # app/store/export.py (and pandas with it) is imported by the methods that use it: a
+    # server builds its exports and recordings in worker processes (app/web/heavy.py) and
+    # reads frames itself only for a Replay page, in a thread; it starts sooner without.
 
     def frames(self, *, pseudonymise: bool = False) -> dict[str, Any]:
         """The export's tables as DataFrames with the core columns (docs/DATA.md), from one consistent snapshot."""
+        from app.store import export
+
         if self.writer is not None:
             self.writer.flush()
         text_items = export.free_text_items(self.settings.questionnaire()) if pseudonymise else frozenset()
@@ -284,6 +289,8 @@ class Store:
 
     def trial_frames(self, participant_id: str, trial: int) -> dict[str, Any]:
         """One trial's samples and trials.csv row, as the export would write them (replay)."""
+        from app.store import export
+
         if self.writer is not None:
             self.writer.flush()
         with self.db.read("trial_frames") as conn:
@@ -310,6 +317,8 @@ class Store:
         spreadsheet_safe: bool = False,
         pseudonymise: bool = False,
     ) -> Path:
+        from app.store import export
+
         meta = {**self.meta(), "pseudonymised": pseudonymise}
         return export.write(
             self.frames(pseudonymise=pseudonymise), meta, out_dir, overwrite=overwrite, format=format, spreadsheet_safe=spreadsheet_safe
@@ -317,5 +326,7 @@ class Store:
 
     def export_zip_bytes(self, *, spreadsheet_safe: bool = False, pseudonymise: bool = False) -> bytes:
         """The export folder as a zip (for the experimenter page's download)."""
+        from app.store import export
+
         meta = {**self.meta(), "pseudonymised": pseudonymise}
         return export.zip_bytes(self.frames(pseudonymise=pseudonymise), meta, spreadsheet_safe=spreadsheet_safe)

@@ -15,8 +15,8 @@ from fastapi import APIRouter, Depends, Path, Request
 from fastapi.responses import HTMLResponse, Response
 from starlette.concurrency import run_in_threadpool
 
+from app.replay import VIEWS, View
 from app.replay.page import render
-from app.replay.recording import VIEWS, View
 from app.replay.trace import Trace, TraceError, trial_trace
 from app.web import deps
 from app.web.csp import REPLAY_PAGE_CSP, viser_page_csp

@@ -17,13 +17,15 @@ import warnings
 from collections.abc import Iterable, Sequence
 from functools import cache
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-import pandas as pd
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from experiments.data.schema import QUESTIONNAIRE_COLUMNS, QUESTIONNAIRE_EXTRA_COLUMNS, InputError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 INSTRUMENTS_DIR = Path(__file__).resolve().parent / "instruments"
 #: Below this many complete responses the report flags a subscale's alpha as imprecise.
@@ -301,6 +303,8 @@ def check_unique_items(instruments: Iterable[Instrument]) -> None:
 
 
 # --- scoring -------------------------------------------------------------------------
+# pandas is imported by the functions that score: the server reads the instruments (its
+# study forms) and never scores, and starts a quarter of a second sooner without it.
 
 KEY = ["participant_id", "trial", "condition"]
 
@@ -313,6 +317,8 @@ def score_questionnaire(answers: pd.DataFrame, instruments: Iterable[Instrument]
     Rows of ``row_type`` subscale in ``answers`` (a re-read export) are dropped and
     recomputed. A subscale's score is empty unless all its items have a score.
     """
+    import pandas as pd
+
     ins = list(bundled().values() if instruments is None else instruments)
     check_unique_items(ins)
     cols = [*QUESTIONNAIRE_COLUMNS, *QUESTIONNAIRE_EXTRA_COLUMNS]
@@ -358,6 +364,7 @@ def reliability(scored: pd.DataFrame, instruments: Iterable[Instrument] | None =
     Each questionnaire submission (participant x trial) is one response. A participant
     answers after each trial, so responses are not independent; the report says so.
     """
+    import pandas as pd
     import pingouin
 
     ins = list(bundled().values() if instruments is None else instruments)
@@ -401,6 +408,8 @@ def reliability(scored: pd.DataFrame, instruments: Iterable[Instrument] | None =
 
 def subscale_table(scored: pd.DataFrame, order: Sequence[str]) -> dict[str, dict[str, dict[str, Any]]]:
     """Per subscale, n / mean / SD of its scores by condition (conditions in ``order``)."""
+    import pandas as pd
+
     subs = scored[scored.get("row_type", pd.Series("", index=scored.index)) == "subscale"].dropna(subset=["score"])
     out: dict[str, dict[str, dict[str, Any]]] = {}
     for sid, g in subs.groupby("item", sort=False):
