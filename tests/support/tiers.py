@@ -30,6 +30,11 @@ REPO = Path(__file__).resolve().parents[2]
 FAST_TARGET_S, WHOLE_TARGET_S = 180, 600
 FAST_WORKERS = os.environ.get("FAST_WORKERS", "auto")
 REST_WORKERS = os.environ.get("REST_WORKERS", "")
+#: The suite's environment: with bytecode caching, whatever PYTHONDONTWRITEBYTECODE says. It
+#: starts Python by the hundred (xdist workers, servers, `hai` commands), and without the
+#: cache each compiled our modules from source, and each worker rewrote the tests' asserts
+#: anew: collecting the rest took 12.5 CPU-s a process, 8.4 s cached (__pycache__ is ignored by git).
+ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
 
 
 def rest_workers(other_cores: float) -> str:
@@ -69,7 +74,7 @@ def _pytest(name: str, args: list[str], junit: Path) -> Run:
     cmd = [sys.executable, "-m", "pytest", *args, f"--junitxml={junit}"]
     print(f"== {name}: {' '.join(cmd[1:])}", flush=True)
     t0 = time.monotonic()
-    rc = subprocess.call(cmd, cwd=REPO)
+    rc = subprocess.call(cmd, cwd=REPO, env=ENV)
     run = Run(name, time.monotonic() - t0, rc)
     if junit.is_file():
         for suite in ET.parse(junit).getroot().iter("testsuite"):
@@ -92,7 +97,7 @@ def _line(what: str, runs: list[Run], target: float) -> str:
 
 def main(argv: list[str]) -> int:
     if argv[:1] == ["--"]:
-        return subprocess.call([sys.executable, "-m", "pytest", *argv[1:]], cwd=REPO)
+        return subprocess.call([sys.executable, "-m", "pytest", *argv[1:]], cwd=REPO, env=ENV)
     with tempfile.TemporaryDirectory(prefix="hai-tiers-") as tmp:
         # TIERS_JUNIT_DIR keeps the JUnit XML of both runs (every test's time) for a look afterwards.
         out = Path(os.environ.get("TIERS_JUNIT_DIR") or tmp)
