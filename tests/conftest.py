@@ -266,27 +266,23 @@ def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
         b = p.chromium.launch(
             executable_path=str(niced_chromium(tmp_path_factory.mktemp("chromium"), path)), headless=True, args=CHROMIUM_ARGS
         )
+
         # Every Playwright wait in a test waits for a page to get somewhere; the bounds a test
         # holds are numbers it asserts. Playwright's 30 s ran out at a load of 32 on two cores.
-        new_context, new_page = b.new_context, b.new_page
+        def patient(make: Any) -> Any:
+            """`make` (a new context, or a page of its own) with the tests' display and waits."""
 
-        def patient_context(**kw: Any) -> Any:
-            kw.setdefault("device_scale_factor", DEVICE_SCALE)
-            ctx = new_context(**kw)
-            if not SCREENSHOTS:
-                ctx.add_init_script(DISPLAY_20HZ)
-            ctx.set_default_timeout(PAGE_WAIT_MS)
-            return ctx
+            def made(**kw: Any) -> Any:
+                kw.setdefault("device_scale_factor", DEVICE_SCALE)
+                target = make(**kw)
+                if not SCREENSHOTS:
+                    target.add_init_script(DISPLAY_20HZ)
+                target.set_default_timeout(PAGE_WAIT_MS)
+                return target
 
-        def patient_page(**kw: Any) -> Any:
-            kw.setdefault("device_scale_factor", DEVICE_SCALE)
-            page = new_page(**kw)
-            if not SCREENSHOTS:
-                page.add_init_script(DISPLAY_20HZ)
-            page.set_default_timeout(PAGE_WAIT_MS)
-            return page
+            return made
 
-        b.new_context, b.new_page = patient_context, patient_page
+        b.new_context, b.new_page = patient(b.new_context), patient(b.new_page)
         try:
             yield b
         finally:
