@@ -13,11 +13,17 @@ import logging
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import typer
 
 from app.cli.address import remove_address, write_address
 from app.cli.common import DATA_OPT, DB_URL_OPT, fail, load_settings
+
+if TYPE_CHECKING:
+    import uvicorn
+
+    from app.settings import Settings
 
 #: `hai serve`'s exit status when another server holds the data folder (scripts rely on it).
 EXIT_FOLDER_BUSY = 3
@@ -83,6 +89,24 @@ def serve(
     typer.echo("Participant links: `hai participant add ID` or the experimenter page.")
     sys.stdout.flush()
     _log_events()
+    config = uvicorn_config(app, settings)
+    redact_tokens()  # uvicorn's websocket lines name the path, which carries a participant's token
+    # A fatal signal (SIGBUS from SQLite's memory-mapped WAL index when the folder turns
+    # immutable, docs/RELIABILITY.md) cannot be survived, but must say what happened.
+    faulthandler.enable()
+    try:
+        uvicorn.Server(config).run()
+    finally:
+        if db_lock is not None:
+            db_lock.release()
+        remove_address(settings.data)
+        lock.release()
+
+
+def uvicorn_config(app: Any, settings: Settings) -> uvicorn.Config:
+    """uvicorn as `hai serve` runs it: every connection and websocket frame against a budget."""
+    import uvicorn
+
     from app.web.netguard import GuardedHttpProtocol, configure
     from app.web.wsguard import GuardedWebSocketProtocol, configure_ws
 
@@ -96,7 +120,7 @@ def serve(
     configure_ws(
         settings.ws_frames_per_s, settings.ws_frame_burst, settings.ws_bytes_per_s, settings.ws_byte_burst, settings.ws_frame_close_after_s
     )
-    config = uvicorn.Config(
+    return uvicorn.Config(
         app,
         # Every connection and every websocket frame against a budget (docs/RELIABILITY.md, Connections).
         http=GuardedHttpProtocol,
@@ -121,17 +145,6 @@ def serve(
         lifespan="on",
         access_log=False,
     )
-    redact_tokens()  # uvicorn's websocket lines name the path, which carries a participant's token
-    # A fatal signal (SIGBUS from SQLite's memory-mapped WAL index when the folder turns
-    # immutable, docs/RELIABILITY.md) cannot be survived, but must say what happened.
-    faulthandler.enable()
-    try:
-        uvicorn.Server(config).run()
-    finally:
-        if db_lock is not None:
-            db_lock.release()
-        remove_address(settings.data)
-        lock.release()
 
 
 def _log_events() -> None:

@@ -17,13 +17,17 @@ import httpx
 import uvicorn
 from sqlalchemy import Engine, event
 
+from app.cli.serve import uvicorn_config
 from app.settings import Settings
 from app.web import create_app
 from hai_server import ADMIN_TOKEN, ServerProcess
 
 
 class InProcessServer(ServerProcess):
-    def __init__(self, data_dir: Path, **settings: Any):
+    """`as_served`: uvicorn with `hai serve`'s protocols and budgets (app/cli/serve.py's
+    `uvicorn_config`); otherwise uvicorn's own, which the fault tests need no more than."""
+
+    def __init__(self, data_dir: Path, as_served: bool = False, **settings: Any):
         super().__init__(data_dir)
         self.settings = Settings(
             data=data_dir,
@@ -34,8 +38,11 @@ class InProcessServer(ServerProcess):
             **settings,
         )
         self.app = create_app(self.settings)
-        config = uvicorn.Config(self.app, host="127.0.0.1", port=self.port, log_level="warning", lifespan="on",
-                                ws_max_size=1 << 20, ws_per_message_deflate=False, access_log=False)  # fmt: skip
+        if as_served:
+            config = uvicorn_config(self.app, self.settings)
+        else:
+            config = uvicorn.Config(self.app, host="127.0.0.1", port=self.port, log_level="warning", lifespan="on",
+                                    ws_max_size=1 << 20, ws_per_message_deflate=False, access_log=False)  # fmt: skip
         self.uvicorn = uvicorn.Server(config)
         self.thread = threading.Thread(target=self.uvicorn.run, name="uvicorn", daemon=True)
 

@@ -118,6 +118,8 @@ class Recorder:
         elif name == "_send":
             msg = frame.f_locals.get("msg") or {}
             extra = (msg.get("type"), msg.get("tick"))
+        elif name == "send_state":
+            extra = frame.f_locals.get("tick")
         self._seq += 1
         self.calls.append(Call(self._seq, threading.get_ident(), tuple(reversed(stack)), id(root), extra))
 
@@ -229,7 +231,7 @@ def _trace(data_dir: Path) -> Walk:
     rec = Recorder()
     threading.setprofile(rec)  # the server's threads start below: uvicorn's loop and the writer
     try:
-        srv = InProcessServer(data_dir).start()
+        srv = InProcessServer(data_dir, as_served=True).start()
     finally:
         threading.setprofile(None)  # type: ignore[arg-type]
     try:
@@ -250,8 +252,9 @@ def _trace(data_dir: Path) -> Walk:
                 x, y, yaw = m["pose"]
                 report = {"seg": m["seg"], "tick": m["tick"], "pose": [x, y, yaw, yaw + m["face"]], "robot": m["robot"], "age": 0.0}
                 page.send({"type": "drawn", "reports": [report]})
+                if pressed_at is None and m["tick"] >= 29:
+                    rec.on = True  # a tick early: the wait before the next tick is recorded from its start
                 if pressed_at is None and m["tick"] >= 30:  # the clocks aligned, the trial under way
-                    rec.on = True
                     t = page.now_ms()
                     page.send({"type": "keys", "keys": "W", "t": t, "now": t, "seq": 1})
                     pressed_at = time.monotonic()
@@ -273,14 +276,18 @@ def cut(calls: list[Call]) -> Walk:
     if any(c.stack[-1][1] == "skip_periods" for c in tick):
         raise LateTick()
     t0 = _marker(tick, "tick").seq
-    sends = [c for c in calls if c.stack[0][1] == "_send"]
-    first = next(c for c in sends if c.seq > t0 and c.stack[-1][1] == "_send" and c.extra[0] == "state")
-    view = [c for c in sends if c.root == first.root and c.seq >= first.seq]
-    n = first.extra[1]
+    n = next(c.extra for c in tick if c.stack[-1][1] == "send_state")
+    view: list[Call] = []
+    if not any(c.stack[-1][1] == "send_text_now" and ("app/live/session.py", "send_state") in c.stack for c in tick):
+        # The socket was not writable at once: the state went in a task of its own.
+        sends = [c for c in calls if c.stack[0][1] == "_send"]
+        first = next(c for c in sends if c.seq > t0 and c.stack[-1][1] == "_send" and c.extra[0] == "state")
+        view = [c for c in sends if c.root == first.root and c.seq >= first.seq]
     drawn = next(g for g in messages if _kind(g) == "DrawnMessage" and n in _marker(g, "_handle").extra[1])
     commits = _groups(calls, ("app/store/writer.py", "_commit"), ("app/store/writer.py", "_run"))
     commit = next(g for g in commits if _marker(g, "_commit").seq > _marker(drawn, "_handle").seq)
-    w = Walk([("key message", key), ("tick", tick), ("view", view), ("drawn report", drawn), ("commit", commit)])
+    parts = [("key message", key), ("tick", tick), ("view", view), ("drawn report", drawn), ("commit", commit)]
+    w = Walk([(name, g) for name, g in parts if g])
     w.model_files = {str(c.extra) for _, g in w.parts for c in g if c.stack[-1][0] == "model/"}
     return w
 
