@@ -3,11 +3,21 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import NamedTuple
 
 from model.geometry import Pose, keep_distance
 from model.params import FieldConfig
 
 XY = tuple[float, float]
+
+
+class Stride(NamedTuple):
+    """One sub-step of the participant's walking: `forward` metres after `turn` rad, ending at time `t`."""
+
+    t: float
+    forward: float
+    turn: float
 
 
 def clamp_to_walls(p: XY, field: FieldConfig) -> XY:
@@ -37,6 +47,19 @@ def move_avatar(pose: Pose, forward: float, turn: float, field: FieldConfig, rob
     want = (pose.x + forward * math.cos(yaw), pose.y + forward * math.sin(yaw))
     x, y = block((pose.x, pose.y), want, field, robot)
     return Pose(x, y, yaw)
+
+
+def walk(pose: Pose, strides: Sequence[Stride], field: FieldConfig, robot: XY | None) -> tuple[Pose, list[float]]:
+    """The avatar through `strides`, each blocked by the walls, the poles and the robot at
+    `robot`; and the times of the strides that something cut short by more than half (the
+    participant walked into it)."""
+    bumps: list[float] = []
+    for s in strides:
+        before = pose
+        pose = move_avatar(pose, s.forward, s.turn, field, robot)
+        if s.forward and math.hypot(pose.x - before.x, pose.y - before.y) < 0.5 * abs(s.forward):
+            bumps.append(s.t)
+    return pose, bumps
 
 
 def confine(before: Pose, after: Pose, other: Pose, field: FieldConfig | None, d_min: float) -> Pose:

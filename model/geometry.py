@@ -19,6 +19,11 @@ def wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def face_world(body_yaw: float, face_offset: float) -> float:
+    """The face's yaw in the world, from the body's and the face's against it."""
+    return wrap(body_yaw + face_offset)
+
+
 class Relative(NamedTuple):
     """x_ij seen from agent i: distance, |angle of j off i's front|, |angle of i off j's front|."""
 

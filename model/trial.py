@@ -7,9 +7,11 @@ Each call of `step` is one 50 ms tick and returns the row the logger writes.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field as dc_field
 
-from model.geometry import Pose, facing
+from model.field import Stride, walk
+from model.geometry import Pose, face_world, facing
 from model.params import FieldConfig
 from model.robots.base import Robot
 from model.tasks import Target, TaskKind, parse_target
@@ -28,6 +30,9 @@ class TickRecord:
     robot_state: tuple[float, float] | None  # (c, a) of a model robot
     robot_est: tuple[float, float] | None  # its estimate (c_hat, a_hat) of the participant
     events: tuple[str, ...] = dc_field(default_factory=tuple)
+    face_yaw: float | None = None  # the participant's face in the world, when the step was told it
+    bumped: bool = False  # the step's walking ran into a wall, a pole or the robot
+    next_target: str | None = None  # the target after this tick (the next task's once this one ended); None: the phase is over
 
 
 class PhaseRun:
@@ -75,6 +80,9 @@ class PhaseRun:
     def _robot_pose(self) -> Pose | None:
         return self.robot.pose if self.robot is not None else None
 
+    def _robot_xy(self) -> XY | None:
+        return (self.robot.pose.x, self.robot.pose.y) if self.robot is not None else None
+
     def target_position(self) -> XY:
         return self.goal.position(self.field, self._robot_pose())
 
@@ -120,9 +128,16 @@ class PhaseRun:
     def reached(self, p: Pose) -> bool:
         return self.goal.reached(p, self.field, self._robot_pose())
 
-    def step(self, participant: Pose) -> TickRecord:
+    def step(self, participant: Pose, strides: Sequence[Stride] = (), face_offset: float | None = None) -> TickRecord:
+        """One tick: the participant is at `participant`, or walks from there through `strides`
+        (blocked by the robot where it stood); the robot responds; the task is checked.
+        `face_offset`, the face's yaw against the body, gives the record the face's world yaw."""
         if self.done:
             raise RuntimeError("the phase is over")
+        bumped = False
+        if strides:
+            participant, bumps = walk(participant, strides, self.field, self._robot_xy())
+            bumped = bool(bumps)
         events: list[str] = []
         self.prepare()
         first, self._fresh = self._fresh, False
@@ -137,9 +152,15 @@ class PhaseRun:
             events.append("skipped")
         elif self.reached(participant):
             events.append("reached")
+        tick = self.tick
+        if self._skip or "reached" in events:
+            self._skip = False
+            self._started = False
+            self.task_index += 1
+        self.tick += 1
         robot = self.robot
-        record = TickRecord(
-            tick=self.tick,
+        return TickRecord(
+            tick=tick,
             task=task,
             target=target,
             target_xy=target_xy,
@@ -148,10 +169,7 @@ class PhaseRun:
             robot_state=getattr(robot, "state", None),
             robot_est=getattr(robot, "est", None),
             events=tuple(events),
+            face_yaw=None if face_offset is None else face_world(participant.yaw, face_offset),
+            bumped=bumped,
+            next_target=None if self.done else self.target,
         )
-        if self._skip or "reached" in events:
-            self._skip = False
-            self._started = False
-            self.task_index += 1
-        self.tick += 1
-        return record

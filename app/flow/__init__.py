@@ -5,7 +5,7 @@ input and time and carries out what it returns; the store (`app.store`) persists
 operations it returns.
 """
 
-from app.flow.avatar import KeyInput, face_world, integrate
+from app.flow.avatar import KeyInput, integrate
 from app.flow.ops import Advance, EndPhase, Op, ResumePhase, StartPhase, SubmitQuestionnaire
 from app.flow.participant import IllegalMove, Move, ParticipantFlow, Progress, SceneView, TickResult, Transition, preflight_failures
 from app.flow.phase import PhaseState, make_phase, restore_phase
@@ -51,7 +51,6 @@ __all__ = [
     "Transition",
     "derive_seed",
     "entry_status",
-    "face_world",
     "integrate",
     "make_phase",
     "make_plan",

@@ -4,24 +4,31 @@ Times are the server's monotonic clock in seconds. Nothing here keeps time itsel
 live side says when the input changed and up to when to integrate.
 
 The page draws the same walk from the same input every display frame (static/client/
-kinematics.js follows `integrate` line by line, with the constants of app/scene.py). An
-input change reaches the server one network delay after it happened; it is stamped at
-the time it happened on the page (clocks aligned by app/live/clock.py), so when it
+kinematics.js follows `integrate` step for step, with the constants of app/scene.py): the
+held input becomes strides (`strides`), which model/'s `walk` moves through the field.
+An input change reaches the server one network delay after it happened; it is stamped at
+the time it happened on the page (clocks aligned by app/live/keysocket.py), so when it
 arrives after the tick it belonged to, the next tick re-integrates from a checkpoint
 before it (`KeyInput.rewind_from`): the logged pose then agrees with the drawn one again,
 and only the rows inside that one delay differ.
+
+The page's socket puts each change in `KeyInput.inbox` as it comes; the tick applies them
+(`period`), in their order, as does every other reader of the input (`settle`). So between
+two ticks nothing of the flow changes under the socket, and the tick sees what a replay of
+the same messages would.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field as dc_field
 from typing import NamedTuple
 
 from app.scene import MAX_SUBSTEP
-from model.field import move_avatar
-from model.geometry import Pose, wrap
+from model.field import Stride, walk
+from model.geometry import Pose
 from model.params import FieldConfig
 
 XY = tuple[float, float]
@@ -65,6 +72,31 @@ def motion(held: HeldLike, field: FieldConfig) -> tuple[float, float]:
     return fwd, turn
 
 
+def strides(
+    keys: HeldLike, events: Sequence[tuple[float, HeldLike]], t0: float, t1: float, field: FieldConfig
+) -> tuple[list[Stride], Held]:
+    """The walking from t0 to t1 under input changes `events` (time, held) sorted by time, as
+    sub-steps of at most MAX_SUBSTEP s; and what is held at t1. Events at or before t0 apply
+    from t0."""
+    t = t0
+    held = as_held(keys)
+    out: list[Stride] = []
+    marks: list[tuple[float, Held | None]] = [(min(max(te, t0), t1), as_held(k)) for te, k in events if te <= t1]
+    marks.append((t1, None))
+    for te, k in marks:
+        span = te - t
+        if span > 0:
+            fwd, turn = motion(held, field)
+            if fwd or turn:
+                n = max(1, math.ceil(span / MAX_SUBSTEP - 1e-9))
+                h = span / n
+                out.extend(Stride(t + (i + 1) * h, fwd * h, turn * h) for i in range(n))
+        t = max(t, te)
+        if k is not None:
+            held = k
+    return out, held
+
+
 def integrate(
     pose: Pose,
     keys: HeldLike,
@@ -75,43 +107,36 @@ def integrate(
     robot_xy: XY | None,
     bumps: list[float] | None = None,
 ) -> tuple[Pose, Held]:
-    """The avatar from t0 to t1 under input changes `events` (time, held) sorted by time.
+    """The avatar from t0 to t1 under input changes `events` (`strides`, walked by model/'s `walk`).
 
-    Returns the pose at t1 and what is held at t1. Events at or before t0 apply from t0.
-    A sub-step that a wall, a pole or the robot cut short by more than half appends its
-    time to `bumps` (the participant walked into something).
+    Returns the pose at t1 and what is held at t1. A sub-step that a wall, a pole or the
+    robot cut short by more than half appends its time to `bumps`.
     """
-    t = t0
-    held = as_held(keys)
-    marks: list[tuple[float, Held | None]] = [(min(max(te, t0), t1), as_held(k)) for te, k in events if te <= t1]
-    marks.append((t1, None))
-    for te, k in marks:
-        span = te - t
-        if span > 0:
-            fwd, turn = motion(held, field)
-            if fwd or turn:
-                n = max(1, math.ceil(span / MAX_SUBSTEP - 1e-9))
-                h = span / n
-                for i in range(n):
-                    before = pose
-                    pose = move_avatar(pose, fwd * h, turn * h, field, robot_xy)
-                    if bumps is not None and fwd and math.hypot(pose.x - before.x, pose.y - before.y) < 0.5 * abs(fwd * h):
-                        bumps.append(t + (i + 1) * h)
-        t = max(t, te)
-        if k is not None:
-            held = k
+    steps, held = strides(keys, events, t0, t1, field)
+    pose, hit = walk(pose, steps, field, robot_xy)
+    if bumps is not None:
+        bumps.extend(hit)
     return pose, held
 
 
 class Period(NamedTuple):
-    """The avatar at the end of one tick, and the input the tick's row logs."""
+    """One tick's walking, for model/'s step to carry out, and the input the tick's row logs."""
 
-    pose: Pose
-    face_yaw: float  # the face's yaw in the world
+    start: Pose  # the avatar at the tick's start (after a rewind, re-integrated to there)
+    strides: list[Stride]  # the tick's walking from there
     keys: str  # held for some time during the tick
     stick: Held  # held at its end
-    bumped: bool  # something stopped the avatar in it
     late: bool = False  # a change stamped before the tick was put where it happened (a rewind)
+
+
+class Change(NamedTuple):
+    """An input change as the page's socket heard it, waiting in `KeyInput.inbox`."""
+
+    t: float  # when it happened, on the server's clock
+    seq: int  # the page's number for it
+    keys: str | None  # the movement keys now held; None: the stick moved
+    fwd: float = 0.0
+    turn: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -143,9 +168,20 @@ class KeyInput:
     # (what the page re-predicts from), `heard_seqs` those not yet.
     acked: int = 0
     heard_seqs: list[tuple[float, int]] = dc_field(default_factory=list)
+    # Changes as they came from the page, not yet applied (the module's docstring).
+    inbox: deque[Change] = dc_field(default_factory=deque)
 
     def __post_init__(self) -> None:
         self.held = as_held(self.held)
+
+    def settle(self) -> None:
+        """Apply the changes waiting in the inbox, in the order they came."""
+        while self.inbox:
+            c = self.inbox.popleft()
+            if c.keys is not None:
+                self._key_change(c.keys, c.t, c.seq)
+            else:
+                self._stick_change(c.fwd, c.turn, c.t, c.seq)
 
     def earliest(self) -> float:
         """The earliest time a change may be stamped at now."""
@@ -166,13 +202,21 @@ class KeyInput:
 
     def key_change(self, keys: str, t: float, seq: int = 0) -> None:
         """The page's input change `seq` at t: the movement keys now held (a change if they differ)."""
+        self.settle()
+        self._key_change(keys, t, seq)
+
+    def stick_change(self, fwd: float, turn: float, t: float, seq: int = 0) -> None:
+        """The page's input change `seq` at t: the stick now (a change if it moved)."""
+        self.settle()
+        self._stick_change(fwd, turn, t, seq)
+
+    def _key_change(self, keys: str, t: float, seq: int) -> None:
         now = self.current()
         if keys != now.keys:
             self.change(now._replace(keys=keys), t)
         self.heard(seq, t)
 
-    def stick_change(self, fwd: float, turn: float, t: float, seq: int = 0) -> None:
-        """The page's input change `seq` at t: the stick now (a change if it moved)."""
+    def _stick_change(self, fwd: float, turn: float, t: float, seq: int) -> None:
         now = self.current()
         if (fwd, turn) != (now.fwd, now.turn):
             self.change(now._replace(fwd=fwd, turn=turn), t)
@@ -240,42 +284,43 @@ class KeyInput:
             self.acked = max(self.acked, *done)
             self.heard_seqs = [(te, seq) for te, seq in self.heard_seqs if te > t1]
 
-    def walk(self, pose: Pose, t: float, field: FieldConfig, robot_xy: XY | None, bumps: list[float]) -> tuple[Pose, bool]:
-        """The avatar at the end of the tick ending at t, from `pose` at `since`; a change that
-        arrived late (stamped before this tick) is put where it happened, re-integrating the
-        ticks since from the checkpoint before it, each with the robot that blocked it then.
-        The flag says whether it did (the tick's step is then not one tick's walking)."""
+    def plan(self, pose: Pose, t: float, field: FieldConfig, robot_xy: XY | None) -> tuple[Pose, list[Stride], bool]:
+        """The tick ending at t, from `pose` at `since`: where it starts and its strides. A
+        change that arrived late (stamped before this tick) is put where it happened: the
+        ticks since the checkpoint before it are walked again, each with the robot that
+        blocked it then, to a new start. The flag says whether it was (the tick's step is
+        then not one tick's walking)."""
         start = Checkpoint(self.since, pose, self.held, robot_xy)
         cp = self.rewind_from()
         if cp is None:
-            pose, held = integrate(pose, self.held, self.events, self.since, t, field, robot_xy, bumps)
+            steps, held = strides(self.held, self.events, self.since, t, field)
             self.advance(t, held, start)
-            return pose, False
+            return pose, steps, False
         events = self.replay_events(cp)
-        segments = [c for c in self.history if c.t >= cp.t] + [start]
+        segments = [c for c in self.history if c.t >= cp.t]
         pose, held = cp.pose, cp.held
         rebuilt: list[Checkpoint] = [c for c in self.history if c.t < cp.t]
         for i, c in enumerate(segments):
-            end = segments[i + 1].t if i + 1 < len(segments) else t
+            end = segments[i + 1].t if i + 1 < len(segments) else start.t
             seg = [(te, h) for te, h in events if (c.t <= te if i == 0 else c.t < te) and te <= end]
             rebuilt.append(c if i == 0 else Checkpoint(c.t, pose, held, c.robot_xy))
-            late_bumps: list[float] = []
-            pose, held = integrate(pose, held, seg, c.t, end, field, c.robot_xy, late_bumps)
-            bumps.extend(b for b in late_bumps if b > self.since)
-        self.history = rebuilt[:-1]
+            pose, held = integrate(pose, held, seg, c.t, end, field, c.robot_xy)
+        here = Checkpoint(start.t, pose, held, robot_xy)
+        steps, held = strides(held, [(te, h) for te, h in events if start.t < te <= t], start.t, t, field)
+        self.history = rebuilt
         self.applied = [(te, h) for te, h in events if te <= self.since]
         self.events = [(te, h) for te, h in events if te > self.since]
-        self.advance(t, held, rebuilt[-1])
-        return pose, True
+        self.advance(t, held, here)
+        return here.pose, steps, True
 
-    def period(self, pose: Pose, t: float, field: FieldConfig, robot_xy: XY | None, face_offset: float) -> Period:
-        """The tick ending at t, for its row: the keys held during it and the stick at its end,
-        then the avatar walked there from `pose` (`walk`), its face in the world, and whether a
-        wall, a pole or the robot stopped it."""
+    def period(self, pose: Pose, t: float, field: FieldConfig, robot_xy: XY | None) -> Period:
+        """The tick ending at t, for model/'s step and the row: the changes in the inbox
+        applied, the keys held during it and the stick at its end, where it starts and its
+        strides (`plan`)."""
+        self.settle()
         keys, stick = self.held_during(t), self.stick_at(t)
-        bumps: list[float] = []
-        pose, late = self.walk(pose, t, field, robot_xy, bumps)
-        return Period(pose, face_world(pose.yaw, face_offset), keys, stick, bool(bumps), late)
+        start, steps, late = self.plan(pose, t, field, robot_xy)
+        return Period(start, steps, keys, stick, late)
 
     def reset(self, t: float) -> None:
         self.held, self.since, self.events, self.last_event = NOTHING, t, [], t
@@ -287,7 +332,3 @@ class KeyInput:
     def forget_history(self) -> None:
         """A jump the input did not make (a new phase, a resume): no rewind across it."""
         self.history, self.applied = [], []
-
-
-def face_world(body_yaw: float, face_offset: float) -> float:
-    return wrap(body_yaw + face_offset)

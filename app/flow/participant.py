@@ -3,8 +3,8 @@
 `ParticipantFlow` holds where the participant is (`progress`: step, status, the statuses
 of their phases) and the phase under way (model/'s `PhaseRun`). Its moves never do I/O:
 
-* input (`key_change`, `set_face`, `focus`, `request_pause`, `skip_task`) only changes
-  memory and is never refused;
+* input (`key_change`, `set_face`, `focus`, `request_pause`, `skip_task`, and the changes
+  the page's socket leaves in `keys.inbox`) only changes memory and is never refused;
 * a protocol move (`start`, `abort`, `halt`, `submit_questionnaire`, and the phase end or
   pause that a `tick` finds) returns a `Transition`: the progress before and after and the
   operations the store must persist. Nothing changes until `accept(transition)`, so the
@@ -214,6 +214,7 @@ class ParticipantFlow:
         """The avatar now: the last tick's pose integrated to `t` with the keys since (not logged)."""
         if t is None or self.status is not SessionStatus.RUNNING or self.phase is None:
             return self.pose
+        self.keys.settle()
         pose, _ = integrate(self.pose, self.keys.held, self.keys.events, self.keys.since, t, self.settings.field, self._robot_xy())
         return pose
 
@@ -243,6 +244,7 @@ class ParticipantFlow:
         self.face_offset = yaw
 
     def focus(self, focused: bool, t: float) -> None:
+        self.keys.settle()  # after the changes that came before it
         if not focused and self.keys.current() != NOTHING:
             self.keys.change(NOTHING, t)  # keys and stick both let go
         if self.status is SessionStatus.RUNNING:
@@ -373,6 +375,7 @@ class ParticipantFlow:
         if tr.before != self.progress:
             raise IllegalMove(f"stale {tr.move}: the flow is at {self.step} ({self.status}), not {tr.before.step}")
         self.progress = tr.after
+        self.keys.settle()
         self.keys.forget_history()  # no late input is put back across a start, pause or step
         if tr.move is Move.PREFLIGHT:
             for op in tr.ops:
@@ -401,9 +404,11 @@ class ParticipantFlow:
         if ph is None or self.status is not SessionStatus.RUNNING:
             raise IllegalMove(f"no running phase at {self.step} ({self.status})")
         run = ph.run
-        walked = self.keys.period(self.pose, t, self.settings.field, self._robot_xy(), self.face_offset)
-        bumped = walked.bumped and not self.bumping
-        self.bumping = walked.bumped
+        walked = self.keys.period(self.pose, t, self.settings.field, self._robot_xy())
+        rec = run.step(walked.start, walked.strides, self.face_offset)  # walked, the robot's response, the task
+        self.pose = rec.participant
+        bumped = rec.bumped and not self.bumping
+        self.bumping = rec.bumped
         pausing = self.pause_requested
         extra = self.pending_events
         self.pending_events = []
@@ -416,16 +421,16 @@ class ParticipantFlow:
             extra.append("bumped")
         if pausing:
             extra.append("paused")
-        rec = run.step(walked.pose)
-        self.pose = rec.participant
         row = records.stored_row(
             rec, participant_id=self.pid, trial=ph.trial, condition=ph.label, psi=ph.psi, phase=ph.kind, wall_time=wall,
-            face_yaw=walked.face_yaw, keys=walked.keys, extra_events=extra, stick=(walked.stick.fwd, walked.stick.turn),
+            face_yaw=rec.face_yaw, keys=walked.keys, extra_events=extra, stick=(walked.stick.fwd, walked.stick.turn),
         )  # fmt: skip
         ended = "reached" in rec.events or "skipped" in rec.events
         tr = None
-        if ended and run.done:
+        if ended and rec.next_target is None:  # the phase's last task
             tr = self._finish(PhaseStatus.DONE, wall, t)
         elif pausing:
             tr = Transition(Move.PAUSE, self.progress, replace(self.progress, status=SessionStatus.PAUSED), (), t)
-        return TickResult(row, rec, ended, tr, frozenset((*rec.events, *extra)), self.scene(None), ph.kind == StepKind.TRIAL)
+        # `scene(None)` after this tick, from the step's record: the running phase's view.
+        view = SceneView(self.pose, self.face_offset, rec.robot, rec.next_target, True, self.keys.acked)
+        return TickResult(row, rec, ended, tr, frozenset((*rec.events, *extra)), view, ph.kind == StepKind.TRIAL)

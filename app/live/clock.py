@@ -1,8 +1,7 @@
-"""Keeping time on the event loop: waiting for a deadline, tick slots, every tick's lateness, and a rate limiter."""
+"""Tick slots, every tick's lateness, and the rate limiters (the loop waits for its deadlines in app/live/session.py)."""
 
 from __future__ import annotations
 
-import asyncio
 import math
 import time
 from collections.abc import Iterable
@@ -12,25 +11,6 @@ from app.live.rings import TICK_LATE_BOUNDS_MS, CountingRing
 from model.params import DT
 
 SLOTS = 50  # 1 ms slots of the 50 ms period: 5 ms slots (10) saved 14 % CPU at 100 participants but made tick lateness p99 14 ms
-
-
-#: The shortest wait handed to the loop's timer: uvloop's timers count whole milliseconds from
-#: the start of the loop's turn, so they can fire up to a millisecond early, and a shorter
-#: wait would fire at once and spin the loop until the deadline.
-MIN_WAIT_S = 0.001
-
-
-async def sleep_until(deadline: float) -> None:
-    """Until the monotonic clock reaches `deadline`, never before it.
-
-    The loop's own timer: a thread of our own that slept to the microsecond and woke the
-    loop through its self-pipe kept ticks 0.1 ms closer to their deadlines, and cost a
-    fifth of the server's CPU per participant at 25 participants (a thread switch, the
-    GIL and a pipe write per wake-up; `hai bench load --views`). A wake-up that comes
-    early (uvloop's timers, see MIN_WAIT_S) waits again for the rest.
-    """
-    while (left := deadline - time.monotonic()) > 0:
-        await asyncio.sleep(max(left, MIN_WAIT_S))
 
 
 def free_slot(now: float, running_starts: Iterable[float]) -> float:

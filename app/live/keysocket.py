@@ -2,9 +2,10 @@
 
 The page sends held keys and the stick (with its event times), the face yaw, focus
 changes, Start, its answers to the clock probes and what it drew at each tick; each is
-checked against `app.live.wire` and handed to the participant's flow or session. Refused
-messages are counted and answered with an error at most 5 times a second; a page whose
-reports of what it drew the kinematics cannot explain is closed (`CloseCode.BAD_REPORT`).
+checked against `app.live.wire` and handed to the participant's flow (input changes to its
+inbox, for its next tick) or session. Refused messages are counted and answered with an
+error at most 5 times a second; a page whose reports of what it drew the kinematics cannot
+explain is closed (`CloseCode.BAD_REPORT`).
 
 The page's clock against the server's (`ClockSync`, one per connection): the server
 probes `{"type": "clock", "server": ms}` now and then; the page answers at once with its
@@ -28,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 from pydantic import ValidationError
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
+from app.flow.avatar import Change
 from app.live.clock import OverBudget, TokenBucket
 from app.live.leases import LeaseBusy
 from app.live.screens import refused_elsewhere, screen_message, taken_over
@@ -48,6 +50,7 @@ from app.live.wire import (
     TelemetryMessage,
 )
 from app.schemas import ParticipantRecord
+from experiments.data.records import Drawn
 
 
 class _BadReports(Exception):
@@ -56,6 +59,7 @@ class _BadReports(Exception):
 
 if TYPE_CHECKING:
     from app.live.runtime import Runtime
+    from app.live.wire import DrawnReport
 
 log = logging.getLogger(__name__)
 
@@ -67,6 +71,9 @@ YIELD_EVERY = 16
 # Clock probes: a few at once when the page connects (the best of them bounds the offset),
 # then one every PROBE_EVERY s to follow a changing network.
 FIRST_PROBES, PROBE_GAP, PROBE_EVERY = 5, 0.1, 2.0
+# Input changes a tick's inbox holds at most: a page at 20 Hz sends a few a tick; more
+# means no tick is taking them (and memory must not grow with what a page sends).
+INBOX_SETTLE = 32
 # Reports of drawn poses the kinematics cannot explain before the page is closed.
 BAD_REPORTS_CLOSE = 5
 MAX_RTT = 5.0  # s; an answer later than this is a stalled page, not a sample
@@ -272,10 +279,13 @@ async def _probe_clock(s: LiveSession, ws: WebSocket, sync: ClockSync) -> None:
 def _handle(runtime: Runtime, s: LiveSession, sync: ClockSync, m: Any, recv: float) -> None:
     flow = s.flow
     back = runtime.settings.input_rewind
+    # Input changes wait in the flow's inbox for its next tick (app/flow/avatar.py).
     if isinstance(m, KeysMessage):
-        flow.key_change(m.keys, sync.event_time(m.t, m.now, recv, back), m.seq)
+        flow.keys.inbox.append(Change(sync.event_time(m.t, m.now, recv, back), m.seq, m.keys))
     elif isinstance(m, StickMessage):
-        flow.stick_change(m.fwd, m.turn, sync.event_time(m.t, m.now, recv, back), m.seq)
+        flow.keys.inbox.append(Change(sync.event_time(m.t, m.now, recv, back), m.seq, None, m.fwd, m.turn))
+    if len(flow.keys.inbox) > INBOX_SETTLE:
+        flow.keys.settle()  # no tick is coming soon (a pause, the instructions): applied now
     elif isinstance(m, ClockMessage):
         steps = sync.steps
         if sync.answer(m.server, m.now, recv):
@@ -284,7 +294,7 @@ def _handle(runtime: Runtime, s: LiveSession, sync: ClockSync, m: Any, recv: flo
             s.post(sync.message())
     elif isinstance(m, DrawnMessage):
         for report in m.reports:
-            if not s.drawn(report, runtime.settings.drawn_max_error):
+            if not _drawn(s, report, runtime.settings.drawn_max_error):
                 log.warning("participant %s: the page reported drawing a pose the kinematics cannot reach (%d so far)", s.pid, s.drawn_bad)
                 if s.drawn_bad >= BAD_REPORTS_CLOSE:
                     raise _BadReports()
@@ -300,3 +310,24 @@ def _handle(runtime: Runtime, s: LiveSession, sync: ClockSync, m: Any, recv: flo
         runtime.preflight(s, m.result())
     elif isinstance(m, TelemetryMessage):
         s.record_telemetry(m.values())
+
+
+def _drawn(s: LiveSession, m: DrawnReport, max_error: float) -> bool:
+    """The page's report of what it drew at tick (seg, tick), put into that tick's held row (the
+    session's next tick sends it on); False if the kinematics cannot explain it (farther than
+    `max_error` from the logged pose, or outside the field)."""
+    s.reports = True  # from its first report on, this page's rows wait for the next ones
+    for i, (key, row, until) in enumerate(s.pending):
+        if key != (m.seg, m.tick):
+            continue
+        x, y, yaw, face = m.pose
+        f = s.flow.settings.field
+        if math.hypot(x - row.sample.px, y - row.sample.py) > max_error or abs(x) > f.width / 2 + 0.5 or abs(y) > f.height / 2 + 0.5:
+            s.drawn_bad += 1
+            return False
+        robot = m.robot if m.robot is not None else (None, None, None)
+        head = m.head if m.head is not None else (None,) * 7
+        s.pending[i] = (key, row._replace(drawn=Drawn(x, y, yaw, face, *robot, m.age, *head)), until)
+        s.drawn_rows += 1
+        break
+    return True

@@ -33,9 +33,11 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import secrets
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from app.store.leases import process_owner
@@ -58,6 +60,14 @@ class LeaseBusy(Exception):
         self.refused = refused
 
 
+@dataclass
+class LeaseWindow:
+    """Until when (monotonic s) this process may log rows for the participants it holds: the
+    renewals move it on, and every session's tick compares the clock with it."""
+
+    until: float = math.inf
+
+
 class Leases:
     def __init__(self, runtime: Runtime):
         self.rt = runtime
@@ -71,13 +81,13 @@ class Leases:
         self._claimed_at: dict[str, float] = {}
         self._handing: dict[str, asyncio.Event] = {}
         self._task: asyncio.Task[None] | None = None
-        # Until when this process may act on its leases without having renewed them: after a
+        # How long this process may act on its leases without having renewed them: after a
         # stall (a frozen process, an unreachable database) another server may hold them.
-        self._valid_until = time.monotonic() + self.ttl - FENCE_MARGIN_S
+        self.window = LeaseWindow(time.monotonic() + self.ttl - FENCE_MARGIN_S if self.shared else math.inf)
 
     def valid(self) -> bool:
         """May this process still log rows for the participants it holds?"""
-        return not self.shared or time.monotonic() < self._valid_until
+        return time.monotonic() < self.window.until
 
     def start(self, loop: asyncio.AbstractEventLoop) -> None:
         if not self.shared:
@@ -137,7 +147,7 @@ class Leases:
                 continue
             if renew:
                 last_renew = t0
-                self._valid_until = t0 + self.ttl - FENCE_MARGIN_S
+                self.window.until = t0 + self.ttl - FENCE_MARGIN_S
             for pid in list(self.rt.sessions):
                 if pid not in held and pid not in self._handing and self._claimed_at.get(pid, 0.0) < t0:
                     s = self.rt.sessions.get(pid)

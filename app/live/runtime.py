@@ -185,7 +185,7 @@ class Runtime:
         if self._forgotten.get(pid, 0) != generation:
             return None  # withdrawn while loading
         assert self.loop is not None
-        s = LiveSession(flow, self.store, self.loop, Trails(maxlen=int(self.settings.trail_seconds / DT)), lease_valid=self.leases.valid,
+        s = LiveSession(flow, self.store, self.loop, Trails(maxlen=int(self.settings.trail_seconds / DT)), lease=self.leases.window,
                         drawn_wait=self.settings.drawn_wait)  # fmt: skip
         s.storage_down = self.storage == "unavailable"
         return self.sessions.setdefault(pid, s)

@@ -5,48 +5,65 @@ Everything here runs on the server's asyncio loop, so a session needs no locks. 
 store calls are the writer's `append` and `submit`, which queue and return at once.
 
 The page draws the participant's own motion itself (static/client/); the session streams
-what the server decides (the robot, the target, the logged pose) once a tick, and puts the
-page's report of what it drew at each tick's time into that tick's row: a row waits for
-its report at most `drawn_wait` before it goes to the writer without one.
+what the server decides (the robot, the target, the logged pose) once a tick, and holds
+each tick's row for the page's report of what it drew at that tick's time (the page's
+socket puts it in the row): a row waits for its report at most `drawn_wait` before it
+goes to the writer without one.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
-import math
 import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field as dc_field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import msgspec
 from starlette.websockets import WebSocket, WebSocketState
 
 from app.flow import ParticipantFlow, SceneView, SessionStatus, Step, StepKind, Transition
-from app.flow.avatar import face_world
 from app.flow.ops import RecordTelemetry
-from app.live.clock import TickStats, sleep_until
+from app.live.clock import TickStats
+from app.live.leases import LeaseWindow
 from app.live.rings import Ring, Trails
 from app.live.screens import progress_message, screen_message
 from app.live.wire import LiveSnapshot, PoseOut, StatePoint
 from app.settings import Settings
 from app.store import Store
-from experiments.data.records import Drawn, StoredRow
+from experiments.data.records import NOT_DRAWN, StoredRow
+from model.geometry import face_world
 from model.params import DT
 
 #: Events the page marks with a short, neutral cue (static/participant.js): a task's
 #: target reached, and walking into a wall, a pole or the robot.
 CUES = ("reached", "bumped")
 
-if TYPE_CHECKING:
-    from app.live.wire import DrawnReport
-
 log = logging.getLogger(__name__)
 #: One line per thing an experimenter would want in the server's log (never a token):
 #: connections, starts, pauses, resumes, task and phase ends, aborts, skips, questionnaires.
 events = logging.getLogger("app.events")
+
+
+#: The shortest wait handed to the loop's timer: uvloop's timers count whole milliseconds from
+#: the start of the loop's turn, so they can fire up to a millisecond early, and a shorter
+#: wait would fire at once and spin the loop until the deadline.
+MIN_WAIT_S = 0.001
+
+
+async def sleep_until(deadline: float) -> None:
+    """Until the monotonic clock reaches `deadline`, never before it.
+
+    The loop's own timer: a thread of our own that slept to the microsecond and woke the
+    loop through its self-pipe kept ticks 0.1 ms closer to their deadlines, and cost a
+    fifth of the server's CPU per participant at 25 participants (a thread switch, the
+    GIL and a pipe write per wake-up; `hai bench load --views`). A wake-up that comes
+    early (uvloop's timers, see MIN_WAIT_S) waits again for the rest.
+    """
+    while (left := deadline - time.monotonic()) > 0:
+        await asyncio.sleep(max(left, MIN_WAIT_S))
 
 
 @dataclass
@@ -66,7 +83,7 @@ class LiveSession:
     key_tab: str = ""  # the page load that holds the key socket
     retired_tabs: list[str] = dc_field(default_factory=list)  # taken over: they are refused
     storage_down: bool = False  # the page shows the storage screen
-    lease_valid: Callable[[], bool] = lambda: True  # False: another server may serve them now
+    lease: LeaseWindow = dc_field(default_factory=LeaseWindow)  # past it, another server may serve them
     # A stale lease's pause row (and the tick's transition), held until the lease is known:
     # another server may serve this participant by now (`fence`).
     fenced: tuple[StoredRow, Transition | None] | None = None
@@ -171,7 +188,7 @@ class LiveSession:
                 if deadline > time.monotonic():
                     await sleep_until(deadline)
                 now = time.monotonic()
-                if not self.lease_valid():
+                if now >= self.lease.until:
                     log.error("participant %s: this server's lease is stale; pausing, the pause row held back", self.pid)
                     self.fence(deadline)
                     return
@@ -244,7 +261,7 @@ class LiveSession:
         row, tr = self.fenced
         self.fenced = None
         self.release_rows(flush=True)
-        self.store.append(row)
+        self.to_writer(row)
         if tr is not None:
             self.carry_out(tr)
         else:
@@ -268,8 +285,6 @@ class LiveSession:
         if self.flow.plan.phase(step) is not None:
             self.store.submit(RecordTelemetry(self.pid, step, tuple(values.items())))
 
-    # --- what the page and the view show -----------------------------------------------
-
     # --- the stream to the page and what it drew -------------------------------------------
 
     def send_state(self, t: float | None, tick: int | None = None, view: SceneView | None = None) -> None:
@@ -289,10 +304,12 @@ class LiveSession:
         }, droppable=t is not None)  # fmt: skip
 
     def hold_row(self, row: StoredRow, tick: int) -> None:
-        """A tick's row waits (at most `drawn_wait`) for the page's report of what it drew then."""
+        """A tick's row waits (at most `drawn_wait`) for the page's report of what it drew then
+        (app/live/keysocket.py puts it in the row); the rows before it that have theirs, or
+        waited long enough, go to the writer."""
         if self.key_ws is None or not self.reports or self.drawn_wait <= 0:
             self.release_rows(flush=True)
-            self.store.append(row)
+            self.to_writer(row)
             return
         self.pending.append(((self.seg, tick), row, time.monotonic() + self.drawn_wait))
         self.release_rows()
@@ -302,31 +319,15 @@ class LiveSession:
         now = time.monotonic()
         while self.pending:
             key, row, until = self.pending[0]
-            if not (flush or row.drawn is not None or until <= now):
+            if not (flush or row.drawn is not NOT_DRAWN or until <= now):
                 return
             self.pending.popleft()
-            self.store.append(row)
+            self.to_writer(row)
 
-    def drawn(self, m: DrawnReport, max_error: float) -> bool:
-        """The page's report of what it drew at tick (seg, tick); False if the kinematics cannot
-        explain it (farther than `max_error` from the logged pose, or outside the field)."""
-        self.reports = True  # from its first report on, this page's rows wait for the next ones
-        for i, (key, row, until) in enumerate(self.pending):
-            if key != (m.seg, m.tick):
-                continue
-            x, y, yaw, face = m.pose
-            px, py = row.sample.px, row.sample.py
-            f = self.flow.settings.field
-            if math.hypot(x - px, y - py) > max_error or abs(x) > f.width / 2 + 0.5 or abs(y) > f.height / 2 + 0.5:
-                self.drawn_bad += 1
-                return False
-            robot = m.robot if m.robot is not None else (None, None, None)
-            head = m.head if m.head is not None else (None,) * 7
-            self.pending[i] = (key, row._replace(drawn=Drawn(x, y, yaw, face, *robot, m.age, *head)), until)
-            self.drawn_rows += 1
-            break
-        self.release_rows()
-        return True
+    def to_writer(self, row: StoredRow) -> None:
+        writer = self.store.writer
+        if writer is not None:
+            writer.append(row.head + row.drawn)  # the row's cells (`StoredRow.cells`)
 
     def send_screen(self, override: str | None = None) -> None:
         if override is None and (self.storage_down or self.fenced is not None) and self.flow.status is not SessionStatus.RUNNING:

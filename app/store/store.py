@@ -46,7 +46,6 @@ from app.store.studies import Arrival
 from app.store.study_store import StudyStore
 from app.store.tables import SCHEMA_VERSION, metadata, studies
 from app.store.writer import SampleWriter
-from experiments.data.records import StoredRow
 
 __all__ = ["Store", "StoreError", "StoreOnLoopError"]
 
@@ -262,11 +261,6 @@ class Store:
         fut: Future[bool] = Future()
         fut.set_result(self.apply(op))
         return fut
-
-    def append(self, row: StoredRow) -> None:
-        """One samples row for the writer (dropped when the store has no writer)."""
-        if self.writer is not None:
-            self.writer.append(row.cells())
 
     def integrity_check(self) -> str:
         with self.db.read("integrity_check") as conn:

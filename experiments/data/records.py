@@ -71,22 +71,24 @@ class Drawn(NamedTuple):
 
 class StoredRow(NamedTuple):
     """The server's row of a tick: the sample, the stick at the tick's end (fractions of the
-    keyboard's speeds), and the page's report once it came."""
+    keyboard's speeds), and the page's report once it came (`NOT_DRAWN` until then). `head`
+    is the sample's and the stick's cells, made with the row (`stored_row`): the store's row
+    is `head + drawn`, with nothing to convert when it goes."""
 
     sample: Sample
     stick_fwd: float
     stick_turn: float
-    drawn: Drawn | None = None
+    drawn: Drawn
+    head: tuple[Any, ...]
 
     def cells(self) -> tuple[Any, ...]:
         """The values in the stored column order (schema.SERVER_SAMPLE_COLUMNS), empty cells as
         None (SQL NULL) rather than NaN."""
-        # v != v only for NaN among the cells' types (str, int, float, None).
-        core = [None if v != v else v for v in self.sample]
-        return (*core, self.stick_fwd, self.stick_turn, *(self.drawn if self.drawn is not None else DRAWN_EMPTY))
+        return self.head + self.drawn
 
 
-DRAWN_EMPTY: tuple[None, ...] = (None,) * len(Drawn._fields)
+#: A row's `drawn` before (or without) the page's report: every cell empty.
+NOT_DRAWN = Drawn(*(None,) * len(Drawn._fields))  # type: ignore[arg-type]
 _PYTHON_TYPE = {"string": str, "integer": int, "number": float}
 
 
@@ -172,5 +174,7 @@ def stored_row(
         rec, participant_id=participant_id, trial=trial, condition=condition, psi=psi, phase=phase, wall_time=wall_time,
         face_yaw=face_yaw, keys=keys, extra_events=extra_events,
     )  # fmt: skip
-    return StoredRow(core, *stick)
+    # v != v only for NaN among the cells' types (str, int, float, None).
+    head = (*[None if v != v else v for v in core], *stick)
+    return StoredRow(core, stick[0], stick[1], NOT_DRAWN, head)
 

@@ -23,6 +23,7 @@ from app.flow import (
     StepKind,
     SubmitQuestionnaire,
 )
+from app.flow.avatar import Change
 from app.flow.ops import SetLifecycle
 from experiments.data.records import StoredRow
 from experiments.data.schema import SERVER_SAMPLE_COLUMNS
@@ -244,3 +245,45 @@ def test_the_view_shows_the_robot_at_home_and_no_target_before_the_start() -> No
     assert flow.scene(clock.mono).target == flow.phase.run.target  # type: ignore[union-attr]
     assert flow.view_pose(clock.mono + 0.5).x == pytest.approx(flow.pose.x + 0.6)  # integrated to the frame time
     assert flow.pose == flow.view_pose(None)
+
+
+def _inbox_walk(via_inbox: bool) -> list[dict]:
+    """Keys W, then W+A, then focus lost, each between two ticks: handed to the flow at once, or
+    left in its inbox as the page's socket leaves them."""
+    flow, clock = fresh(skip_familiarization=True, skip_practice=True), Clock()
+    start(flow, clock)
+    rows = []
+    for k in range(12):
+        t = clock.mono + 0.02  # inside the coming tick
+        if k in (1, 4, 8):
+            keys = "WA" if k == 4 else "W"
+            if via_inbox:
+                flow.keys.inbox.append(Change(t, k, keys))
+            else:
+                flow.key_change(keys, t, k)
+        if k == 8:
+            flow.focus(False, t + 0.001)  # after the change before it, whichever way that came
+        rows.append(_row(flow.tick(*clock.tick()).row))
+    return rows
+
+
+def test_changes_left_in_the_inbox_are_applied_by_the_tick_in_their_order() -> None:
+    queued, direct = _inbox_walk(True), _inbox_walk(False)
+    assert queued == direct
+    assert [r["keys"] for r in queued[1:4]] == ["W"] * 3 and queued[5]["keys"] == "WA"
+    assert "focus_lost" in queued[8]["event"] and queued[10]["keys"] == ""  # the focus loss let go of what came before it
+    assert queued[7]["px"] > queued[0]["px"]
+
+
+def test_the_ticks_view_is_the_scene_after_it() -> None:
+    flow, clock = fresh(skip_familiarization=True, skip_practice=True), Clock()
+    start(flow, clock)
+    flow.key_change("W", clock.mono)
+    for k in range(200):  # walking, then each task skipped, to the phase's end
+        if k >= 5:
+            flow.skip_task()
+        res = flow.tick(*clock.tick())
+        assert res.view == flow.scene(None)
+        if res.transition is not None:
+            break
+    assert res.transition is not None and res.view.target is None  # the last task ended: no target

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from model.agents import ModelRobot, RandomWalker, SimulatedParticipant, StillRobot
+from model.field import Stride, walk
 from model.geometry import Pose, relative
 from model.params import DT, FieldConfig, ParticipantConfig, PopulationConfig, Spread, State
 from model.protocol import robot_seed, trial_targets
@@ -402,3 +403,23 @@ def test_the_robot_does_not_see_the_move_between_a_tasks_last_row_and_the_next_t
     seen = PhaseRun(["pole:1"], FIELD, ModelRobot(cfg, Pose(0.0, 0.0, 0.0)), last)
     seen.step(last)
     assert seen.step(first).robot_est != alone.robot_est
+
+
+def test_a_step_with_strides_walks_them_blocked_by_the_robot_where_it_stood_then_steps() -> None:
+    # Walking into a still robot 1 m ahead: the strides stop at the stop distance, the record
+    # says so, gives the face's world yaw and the target after the tick.
+    start = Pose(-2.0, 0.0, 0.0)
+    robot = StillRobot(Pose(-1.0, 0.0, math.pi))
+    phase = PhaseRun(["pole:4", "pole:2"], FIELD, robot, start)
+    strides = [Stride(0.01 * (i + 1), 0.05, 0.0) for i in range(40)]  # 2 m asked for
+    rec = phase.step(start, strides, face_offset=3.0)
+    walked, bumps = walk(start, strides, FIELD, (-1.0, 0.0))
+    assert rec.participant == walked and rec.bumped and bumps
+    assert rec.participant.x == pytest.approx(-1.0 - FIELD.stop_robot, abs=1e-6)
+    assert rec.face_yaw == pytest.approx(math.atan2(math.sin(3.0), math.cos(3.0)))
+    assert rec.next_target == "pole:4"
+    phase.skip()
+    assert phase.step(rec.participant).next_target == "pole:2"
+    phase.skip()
+    last = phase.step(rec.participant)
+    assert last.next_target is None and phase.done and not last.bumped and last.face_yaw is None

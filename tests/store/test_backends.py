@@ -15,7 +15,6 @@ from app.settings import Settings
 from app.store import Store
 from app.store.leases import process_owner
 from experiments.data.schema import SERVER_SAMPLE_COLUMNS
-from flows import stored_from_cells
 
 TRIAL_1, Q_1, TRIAL_2 = Step(StepKind.TRIAL, 1), Step(StepKind.QUESTIONNAIRE, 1), Step(StepKind.TRIAL, 2)
 
@@ -61,7 +60,7 @@ def _script(settings: Settings, out: Path) -> dict[str, pd.DataFrame]:
             )
             st.submit(StartPhase(pid, TRIAL_1, 1.8e9))
             for k in range(95):
-                st.append(stored_from_cells(_row(pid, k, 1)))
+                st.writer.append(_row(pid, k, 1))  # type: ignore[union-attr]
         st.submit(EndPhase("X1", TRIAL_1, PhaseStatus.DONE, 1.8e9 + 5.0, Q_1))
         answers = (("q1", "5"), ("q2", 'a text, with "quotes"'))
         assert st.submit(SubmitQuestionnaire("X1", Q_1, "psi=0.01", answers, 1.8e9 + 9.0, TRIAL_2), urgent=True).result(10)
@@ -159,8 +158,8 @@ def test_the_writer_writes_only_for_participants_whose_lease_this_server_holds(p
         assert st.submit(StartPhase("F1", TRIAL_1, 1.8e9), urgent=True).result(10)
         assert not st.submit(StartPhase("F2", TRIAL_1, 1.8e9), urgent=True).result(10)  # the other server's participant
         for k in range(12):
-            st.append(stored_from_cells(_row("F1", k, 1)))
-            st.append(stored_from_cells(_row("F2", k, 1)))
+            st.writer.append(_row("F1", k, 1))  # type: ignore[union-attr]
+            st.writer.append(_row("F2", k, 1))  # type: ignore[union-attr]
         assert st.writer.flush()
         count = dict(query(tmp_path / "d", pg_url, "SELECT participant_id, count(*) FROM samples GROUP BY participant_id"))
         assert count == {"F1": 12}
@@ -169,7 +168,7 @@ def test_the_writer_writes_only_for_participants_whose_lease_this_server_holds(p
         assert started["F1"] == "running" and started["F2"] == "pending"
         # Taken back (the other server gave it up): written again.
         assert st.lease_release(other, "F2") == 1 and st.lease_take("F2", me, 30, "takeover").taken
-        st.append(stored_from_cells(_row("F2", 12, 1)))
+        st.writer.append(_row("F2", 12, 1))  # type: ignore[union-attr]
         assert st.writer.flush()
         assert dict(query(tmp_path / "d", pg_url, "SELECT participant_id, count(*) FROM samples GROUP BY participant_id")) == {
             "F1": 12,

@@ -50,7 +50,7 @@ def test_after_every_move_the_store_gives_back_the_same_flow(tmp_path: Path) -> 
                     if i % 3 == 2:
                         flow.skip_task()
                     res = flow.tick(mono, wall)
-                    store.append(res.row)
+                    store.writer.append(res.row.cells())  # type: ignore[union-attr]
                     if res.transition is not None:
                         carry_out(res.transition)
                         break

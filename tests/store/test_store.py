@@ -16,7 +16,6 @@ from app.schemas import PAPER_CONDITIONS, Condition, ParticipantCreate
 from app.settings import Settings, resolve_admin_token
 from app.store import Store, StoreError
 from experiments.data.schema import SERVER_SAMPLE_COLUMNS
-from flows import stored_from_cells
 
 TRIAL_1, Q_1 = Step(StepKind.TRIAL, 1), Step(StepKind.QUESTIONNAIRE, 1)
 END = Step(StepKind.END)
@@ -121,7 +120,7 @@ def test_operations_through_the_writer_commit_in_order_and_say_whether_they_appl
     try:
         st.create_participant(ParticipantCreate(id="O", conditions="RW", skip_familiarization=True, skip_practice=True))
         first = st.submit(StartPhase("O", TRIAL_1, 1.0))
-        st.append(stored_from_cells(_row("O", 0, phase="trial", trial=1)))
+        st.writer.append(_row("O", 0, phase="trial", trial=1))  # type: ignore[union-attr]
         again = st.submit(StartPhase("O", TRIAL_1, 2.0), urgent=True)
         assert first.result(5) is True and again.result(5) is False
         snap = st.load_participant("O")
@@ -248,7 +247,7 @@ def test_rows_around_queued_operations_are_all_committed_in_order(settings: Sett
         st.create_participant(ParticipantCreate(id="Q", conditions="RW", skip_familiarization=True, skip_practice=True))
         futures = []
         for k in range(40):
-            st.append(stored_from_cells(_row("Q", k, phase="trial", trial=1)))
+            st.writer.append(_row("Q", k, phase="trial", trial=1))  # type: ignore[union-attr]
             if k % 7 == 3:  # ops right after rows 3, 10, 17, ...; the first one applies, the rest are refused
                 futures.append((k, st.submit(StartPhase("Q", TRIAL_1, 1.0 + k), urgent=k == 24)))
         for k, fut in futures:
@@ -260,7 +259,7 @@ def test_rows_around_queued_operations_are_all_committed_in_order(settings: Sett
         assert other.sample_count("Q") == 40  # every row once (the samples' key is participant, phase, trial, tick)
         # An operation queued before any row, and one right after the last: no row is lost either.
         st.submit(EndPhase("Q", TRIAL_1, PhaseStatus.DONE, 99.0, Q_1))
-        st.append(stored_from_cells(_row("Q", 40, phase="trial", trial=1)))
+        st.writer.append(_row("Q", 40, phase="trial", trial=1))  # type: ignore[union-attr]
         last = st.submit(SubmitQuestionnaire("Q", Q_1, "RW", (("safety", "3"),), 100.0, END), urgent=True)
         assert last.result(10) is True
         assert other.sample_count("Q") == 41
@@ -286,8 +285,8 @@ def test_a_fenced_writer_writes_only_for_participants_whose_lease_it_holds(tmp_p
             assert take(conn, "THEIRS", "server-b", 60.0, "peek").taken
         st.writer.fence("server-a")  # type: ignore[union-attr]
         for k in range(5):
-            st.append(stored_from_cells(_row("MINE", k, phase="trial", trial=1)))
-            st.append(stored_from_cells(_row("THEIRS", k, phase="trial", trial=1)))
+            st.writer.append(_row("MINE", k, phase="trial", trial=1))  # type: ignore[union-attr]
+            st.writer.append(_row("THEIRS", k, phase="trial", trial=1))  # type: ignore[union-attr]
         theirs = st.submit(StartPhase("THEIRS", TRIAL_1, 1.0), urgent=True)
         mine = st.submit(StartPhase("MINE", TRIAL_1, 1.0), urgent=True)
         assert mine.result(10) is True and theirs.result(10) is False

@@ -1,8 +1,7 @@
 """Participants for the flow's own tests, built without a store or a server.
 
 `snapshot` stands for what the store reads of a participant: their record, their plan's
-phases with a status each, and a running phase's last committed row. `stored_from_cells`
-turns a stored row's cells back into the typed row the tick loop gives the store.
+phases with a status each, and a running phase's last committed row.
 """
 
 from __future__ import annotations
@@ -13,7 +12,7 @@ from dataclasses import dataclass
 from app.flow import ParticipantFlow, Plan, Step, StepKind, Transition, make_plan
 from app.schemas import Condition, LastSample, ParticipantRecord, ParticipantSnapshot, PhaseRecord, StudyConfig
 from app.settings import Settings
-from experiments.data.records import Sample, StoredRow
+from experiments.data.records import StoredRow
 from model.params import DT
 
 SETTINGS = Settings(familiarization_walks=2, practice_walks=2)
@@ -118,9 +117,3 @@ def finish_phase(flow: ParticipantFlow, clock: Clock) -> tuple[list[StoredRow], 
             flow.accept(res.transition)
             return rows, res.transition
     raise AssertionError("skipping 1000 tasks did not end the phase")
-
-
-def stored_from_cells(cells: tuple[object, ...]) -> StoredRow:
-    """The typed row (`Store.append`'s) whose cells, in the stored column order, are `cells`."""
-    n = len(Sample._fields)
-    return StoredRow(Sample(*cells[:n]), cells[n], cells[n + 1])  # type: ignore[arg-type]
