@@ -8,7 +8,7 @@ from pathlib import Path
 from walk import REPO, trace
 
 #: The bound docs/ARCHITECTURE.md states ("A key press, from the browser to the log").
-MAX_FILES, MAX_RETURNS = 14, 12
+MAX_FILES, MAX_RETURNS = 13, 4
 
 
 def test_the_key_press_walk_enters_few_files_and_returns_to_few(tmp_path: Path) -> None:
