@@ -1,8 +1,9 @@
 """One phase of the protocol (familiarization, practice or a trial) as a pure state machine.
 
-The server feeds it the participant's pose from the keyboard, the headless simulation
-from a simulated participant; both get the same robot reset, reach rule and events.
-Each call of `step` is one 50 ms tick and returns the row the logger writes.
+The server feeds it the participant's walking from the keyboard (strides, which `step`
+walks through the field), the headless simulation a simulated participant's pose; both
+get the same robot reset, reach rule and events. Each call of `step` is one 50 ms tick
+and returns the record the logger writes a row of.
 """
 
 from __future__ import annotations
