@@ -98,25 +98,12 @@ def strides(
 
 
 def integrate(
-    pose: Pose,
-    keys: HeldLike,
-    events: Sequence[tuple[float, HeldLike]],
-    t0: float,
-    t1: float,
-    field: FieldConfig,
-    robot_xy: XY | None,
-    bumps: list[float] | None = None,
+    pose: Pose, keys: HeldLike, events: Sequence[tuple[float, HeldLike]], t0: float, t1: float, field: FieldConfig, robot_xy: XY | None
 ) -> tuple[Pose, Held]:
-    """The avatar from t0 to t1 under input changes `events` (`strides`, walked by model/'s `walk`).
-
-    Returns the pose at t1 and what is held at t1. A sub-step that a wall, a pole or the
-    robot cut short by more than half appends its time to `bumps`.
-    """
+    """The avatar from t0 to t1 under input changes `events` (`strides`, walked by model/'s
+    `walk`): the pose at t1 and what is held at t1."""
     steps, held = strides(keys, events, t0, t1, field)
-    pose, hit = walk(pose, steps, field, robot_xy)
-    if bumps is not None:
-        bumps.extend(hit)
-    return pose, held
+    return walk(pose, steps, field, robot_xy)[0], held
 
 
 class Period(NamedTuple):
